@@ -17,6 +17,12 @@ import torch
 from astrostab import make_env
 from astrostab.tasks.stabilize import paper
 
+
+def ar1_step(eps: torch.Tensor, phi: float, xi: torch.Tensor) -> torch.Tensor:
+    """AR(1) noise with unit marginal variance (phi 0: white noise, as rsl_rl samples)."""
+    return eps * phi + xi * (1.0 - phi * phi) ** 0.5
+
+
 VARIANTS_STD = [("absolute", 0.0, std, 0.0) for std in (0.0, 0.02, 0.05, 0.1)]
 VARIANTS = [
     ("absolute", 0.0, 0.0, 0.0),
@@ -37,11 +43,21 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--w-min", type=float, default=None, help="override terminations.ang_vel_min_radps")
     ap.add_argument("--std-sweep", action="store_true", help="only the eq. (4) map at std 0, 0.02, 0.05, 0.1")
+    ap.add_argument("--judge", default=None, help="override terminations.ang_vel_judge")
+    ap.add_argument("--phi", type=float, default=0.0, help="AR(1) noise correlation (0: white, as rsl_rl)")
+    ap.add_argument(
+        "--variant", action="append", default=None, metavar="MODE:SCALE:STD:FILTER",
+        help="run these variants instead, e.g. residual:0.5:0.3:0 (repeatable)",
+    )
     args = ap.parse_args()
+    variants = VARIANTS_STD if args.std_sweep else VARIANTS
+    if args.variant:
+        variants = [(m, float(a), float(b), float(c)) for m, a, b, c in (v.split(":") for v in args.variant)]
     torch.set_num_threads(1)
     level = args.level if args.level in ("final",) else int(args.level)
-    print(f"level {level}, {args.envs} envs x {args.steps} steps")
-    for mode, scale, std, filt in VARIANTS_STD if args.std_sweep else VARIANTS:
+    judge = args.judge or paper().terminations.ang_vel_judge
+    print(f"level {level}, {args.envs} envs x {args.steps} steps, judge {judge}, noise phi {args.phi}")
+    for mode, scale, std, filt in variants:
         cfg = paper()
         cfg.actions.mode = mode
         if mode == "residual":
@@ -49,13 +65,17 @@ def main() -> None:
         cfg.actions.target_filter = filt
         if args.w_min is not None:
             cfg.terminations.ang_vel_min_radps = args.w_min
+        if args.judge is not None:
+            cfg.terminations.ang_vel_judge = args.judge
         env = make_env(num_envs=args.envs, seed=0, cfg=cfg)
         env.curriculum.pin(level)
         env.reset()
         gen = torch.Generator().manual_seed(0)
         med = 0.0
+        eps = torch.randn(args.envs, 26, generator=gen)
         for _ in range(args.steps):
-            env.step((torch.randn(args.envs, 26, generator=gen) * std).clamp(-1, 1))
+            eps = ar1_step(eps, args.phi, torch.randn(args.envs, 26, generator=gen))
+            env.step((eps * std).clamp(-1, 1))
             med += float(env.state.ang_speed.median())
         c = env.termination_counts
         n = max(1, sum(c.values()))

@@ -56,6 +56,21 @@ def test_resume_continues_exactly_like_an_uninterrupted_run(tmp_path):
     assert torch.equal(a["env_state"]["sim_state"], b["env_state"]["sim_state"])
 
 
+def test_std_anneal_schedule_sets_the_rollout_std_each_iteration(tmp_path):
+    from astrostab.train.presets import PolicyCfg, scheduled_std
+
+    cfg = PolicyCfg(init_std=0.3, final_std=0.1, std_anneal_iterations=4)
+    assert [round(scheduled_std(cfg, i), 6) for i in (0, 2, 4, 9)] == [0.3, 0.2, 0.1, 0.1]
+    assert scheduled_std(PolicyCfg(), 5) is None, "final_std 0 leaves the std to PPO"
+    run = tmp_path / "run"
+    anneal = ["--set", "policy.init_std=0.3", "--set", "policy.final_std=0.1",
+              "--set", "policy.std_anneal_iterations=2"]
+    assert _train(run, 3, *anneal) == 0
+    # the logged std is the one each iteration collected with
+    assert [round(r["action_std"], 6) for r in _rows(run)] == [0.3, 0.2, 0.1]
+    assert all(1e-5 <= r["learning_rate"] <= 1e-2 for r in _rows(run))
+
+
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
     run = tmp_path_factory.mktemp("ck")

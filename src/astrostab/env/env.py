@@ -124,7 +124,8 @@ class StabilizeEnv(VecEnv):
         self._targets_buf = self.joint_nominal.expand(n, -1).clone()  # filtered targets (actions.target_filter)
         self.episode_sums = torch.zeros(len(rew.ALL_TERMS) + 1, n, device=dev)  # Table 2 rows + terminal
         self.stable_steps = torch.zeros(n, dtype=torch.long, device=dev)
-        self._ang_window = torch.zeros(n, self.dwell_steps, device=dev)
+        vector = self.cfg.terminations.ang_vel_judge == "window_vector_mean"
+        self._ang_window = torch.zeros(n, self.dwell_steps, *((3,) if vector else ()), device=dev)
         self.reason = torch.zeros(n, dtype=torch.long, device=dev)  # index into REASONS, valid where done
         self.success_history: deque[bool] = deque(maxlen=SUCCESS_WINDOW)
         self.termination_counts = dict.fromkeys(term.REASONS, 0)
@@ -229,8 +230,13 @@ class StabilizeEnv(VecEnv):
     def _terminations(self, diverged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Resolve each env's end reason; a failure (or divergence) in the same step beats success."""
         s, p, tc = self.state, self.curriculum.params, self.cfg.terminations
-        self._ang_window[:, self.common_step_counter % self.dwell_steps] = s.ang_speed
-        ang = self._ang_window.mean(dim=-1) if tc.ang_vel_judge == "window_mean" else s.ang_speed
+        slot = self.common_step_counter % self.dwell_steps
+        if tc.ang_vel_judge == "window_vector_mean":
+            self._ang_window[:, slot] = s.base_ang_vel
+            ang = term.net_turn_rate(self._ang_window)
+        else:
+            self._ang_window[:, slot] = s.ang_speed
+            ang = term.mean_ang_speed(self._ang_window) if tc.ang_vel_judge == "window_mean" else s.ang_speed
         calm = term.calm(s, p.lin_vel_min_mps, p.attitude_min_rad)
         if tc.ang_vel_judge == "instant":
             calm &= ang <= p.ang_vel_min_radps

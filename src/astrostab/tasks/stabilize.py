@@ -97,8 +97,9 @@ class TerminationCfg:
     """Overspeed threshold w_max (ours): half a turn per second."""
     success_dwell_s: float = bounded(0.2, 0.0)
     """Eq. (1) must hold this long before success counts, so no level is won at t = 0 (ours)."""
-    ang_vel_judge: Literal["instant", "window_mean"] = "window_mean"
-    """How ||w|| <= w_min is judged: every step, or its mean over the dwell window (ours)."""
+    ang_vel_judge: Literal["instant", "window_mean", "window_vector_mean"] = "window_mean"
+    """How ||w|| <= w_min is judged (ours): every step; the mean of ||w|| over the dwell window; or the norm of
+    the mean w over the window, i.e. the net turn rate, which zero-mean limb jitter does not inflate."""
     bounds_margin_m: float = bounded(0.0, 0.0, 0.7)
     """Torso out of bounds when it leaves the capsule interior shrunk by this margin."""
 

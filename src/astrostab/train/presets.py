@@ -22,6 +22,11 @@ class PolicyCfg:
     activation: Literal["elu", "relu", "tanh", "selu", "lrelu"] = "elu"
     init_std: float = bounded(1.0, 0.0, 10.0, open_lo=True)
     """Initial action noise std (rsl_rl default 1.0; the paper gives none)."""
+    final_std: float = bounded(0.0, 0.0, 10.0)
+    """0: the std is learned (rsl_rl). > 0: the std is not learned but annealed linearly from `init_std`
+    to this over `std_anneal_iterations` (ours): the KL-adaptive learning rate stays near 1e-5, far too
+    small for a learned std to move in a CPU-sized run, and low noise is what lets success be seen."""
+    std_anneal_iterations: int = bounded(100, 1)
     obs_normalization: bool = True
     """Running mean/std normalization of observations (rsl_rl EmpiricalNormalization; paper silent)."""
 
@@ -91,8 +96,18 @@ ADDED_KEYS = (
     "env.rewards.limb_wall_contact",
     "env.curriculum.min_success_rate",
     "runner.latest_interval",
+    "policy.final_std",
+    "policy.std_anneal_iterations",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
+
+
+def scheduled_std(cfg: PolicyCfg, iteration: int) -> float | None:
+    """The action std for `iteration` under the anneal schedule, or None when the std is learned."""
+    if cfg.final_std == 0.0:
+        return None
+    frac = min(1.0, max(0, iteration) / cfg.std_anneal_iterations)
+    return cfg.init_std + (cfg.final_std - cfg.init_std) * frac
 
 
 def rsl_rl_dict(cfg: TrainCfg) -> dict[str, Any]:
@@ -110,6 +125,7 @@ def rsl_rl_dict(cfg: TrainCfg) -> dict[str, Any]:
             out["distribution_cfg"] = {
                 "class_name": "rsl_rl.modules.distribution:GaussianDistribution",
                 "init_std": p.init_std,
+                "learn_std": p.final_std == 0.0,
             }
         return out
 

@@ -18,7 +18,7 @@ from rsl_rl.runners import OnPolicyRunner
 from astrostab.config import to_dict, validate
 from astrostab.env import StabilizeEnv
 from astrostab.train.checkpoint import LATEST, latest_checkpoint, load_checkpoint, remove_stale_temps, save_checkpoint
-from astrostab.train.presets import TrainCfg, rsl_rl_dict
+from astrostab.train.presets import TrainCfg, rsl_rl_dict, scheduled_std
 
 
 def git_commit() -> str:
@@ -78,6 +78,14 @@ def _last_row(path: Path) -> dict | None:
     return json.loads(lines[-1]) if lines else None
 
 
+def set_action_std(runner: Runner, iteration: int) -> None:
+    """Apply `policy.final_std`'s anneal schedule (no-op for a learned std) before `iteration` collects."""
+    std = scheduled_std(runner.train_cfg.policy, iteration)
+    if std is not None:
+        with torch.no_grad():
+            runner.alg.actor.distribution.std_param.fill_(std)
+
+
 def _attach_metrics_file(runner: Runner, path: Path, verbose: bool) -> None:
     """Append one JSON line per iteration (flushed, fsynced) so a crash loses at most one line.
 
@@ -112,6 +120,7 @@ def _attach_metrics_file(runner: Runner, path: Path, verbose: bool) -> None:
             "success_rate_50": None if np.isnan(env.success_rate) else env.success_rate,
             "level": env.curriculum.level,
             "action_std": float(kwargs["action_std"].detach().mean()),
+            "learning_rate": runner.alg.learning_rate,
             "losses": {k: float(v) for k, v in kwargs["loss_dict"].items()},
             "terminations": dict(env.termination_counts),
         }
@@ -120,6 +129,7 @@ def _attach_metrics_file(runner: Runner, path: Path, verbose: bool) -> None:
             f.flush()
             os.fsync(f.fileno())
         _progress(row, kwargs["total_it"], kwargs["start_it"], env.curriculum.max_level, time.time() - t_proc)
+        set_action_std(runner, kwargs["it"] + 1)
         every = runner.train_cfg.runner.latest_interval
         if every and (kwargs["it"] + 1) % every == 0:
             runner.save(str(path.with_name(LATEST)))
@@ -195,6 +205,7 @@ def train(cfg: TrainCfg, run_dir: str | Path, resume: bool = False, verbose: boo
         _truncate_metrics(run_dir / "metrics.jsonl", runner.current_learning_iteration)
         print(f"resumed from {path} at iteration {runner.current_learning_iteration}", flush=True)
     _attach_metrics_file(runner, run_dir / "metrics.jsonl", verbose)
+    set_action_std(runner, runner.current_learning_iteration)
     remaining = cfg.runner.max_iterations - runner.current_learning_iteration
     if remaining > 0:
         runner.learn(remaining)
