@@ -94,6 +94,34 @@ def test_residual_targets_small_scale_unclipped(limits):
     assert bool(((q >= lower) & (q <= upper)).all())
 
 
+def test_brace_posture_reaches_floor_and_ceiling_and_centres_the_residual_map():
+    import mujoco
+
+    import astrostab
+    from astrostab.robot import JOINT_NAMES, POSTURES, posture_targets
+    from astrostab.tasks.stabilize import StabilizeEnvCfg
+
+    model = load_model()
+    idx = resolve_index(model)
+    brace = posture_targets(idx, "brace")
+    assert set(POSTURES["brace"]) <= set(JOINT_NAMES)
+    assert bool(((brace >= idx.joint_lower) & (brace <= idx.joint_upper)).all())
+    # at the nominal base pose, the braced hands rise above the ceiling and the feet below the floor:
+    # the posture really wedges (the contacts then stop it short)
+    data = mujoco.MjData(model)
+    data.qpos[:7] = [0, 0, 0.03, 1, 0, 0, 0]
+    data.qpos[7:] = brace
+    mujoco.mj_kinematics(model, data)
+    top = {g: data.geom_xpos[model.geom(g).id][2] for g in ("left_hand", "right_hand")}
+    low = {g: data.geom_xpos[model.geom(g).id][2] for g in ("left_foot", "right_foot")}
+    assert min(top.values()) > 0.9 - 0.1 and max(low.values()) < -0.9 + 0.1, (top, low)
+    cfg = StabilizeEnvCfg()
+    cfg.actions.mode, cfg.actions.residual_center = "residual", "brace"
+    env = astrostab.make_env(num_envs=2, seed=0, cfg=cfg)
+    assert_close(env._targets(torch.zeros(2, 26)), torch.tensor(brace, dtype=torch.float32).expand(2, -1))
+    env.close()
+
+
 # ---------------------------------------------------------------- FrameStack
 
 

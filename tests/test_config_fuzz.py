@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 import astrostab.env.env as env_module
 from astrostab.cli import main
 from astrostab.config import _RANGE, ConfigError, apply_overrides, from_dict, to_dict
-from astrostab.train.presets import TrainCfg, cpu
+from astrostab.train.presets import ADDED_KEYS, TrainCfg, cpu
 
 
 @dataclasses.dataclass(frozen=True)
@@ -163,8 +163,10 @@ def test_unknown_and_missing_keys_are_named(section):
 @st.composite
 def _cases(draw):
     kind = draw(st.sampled_from((*VALUE_KINDS, "unknown", "missing")))
-    if kind in ("unknown", "missing"):
+    if kind == "unknown":
         return kind, draw(st.sampled_from(FIELDS)), None, 0
+    if kind == "missing":  # keys added after runs were first saved are filled on resume, by design
+        return kind, draw(st.sampled_from([f for f in FIELDS if f.key not in ADDED_KEYS])), None, 0
     field = draw(st.sampled_from([f for f in FIELDS if _bad_value(f, kind) is not None]))
     index = draw(st.integers(0, (field.length or 1) - 1))
     return kind, field, _bad_value(field, kind), index

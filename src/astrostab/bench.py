@@ -6,6 +6,9 @@ For each number of envs N and each thread count T, measured in one process and a
           10 physics steps per policy step, preallocated arrays, `skip_checks=True`, no MDP.
           Worlds start from the env's own start states and get the same kind of random targets,
           so the physics work (contacts) is comparable to the env's.
+  replay  Rollout alone on the exact start states and targets of the timed env pass (recorded in
+          an untimed second pass from a bitwise snapshot): identical physics, so env / replay is the
+          cost of everything that is not physics.
   env     `StabilizeEnv.step` under random actions: physics + MDP + resets + observations.
   policy  the actor MLP (presets.cpu()) on an (N, 1320) batch, deterministic, inference mode.
   rollout the storage fill of a PPO iteration: stochastic actor + critic + env step + storage.
@@ -151,6 +154,53 @@ class RawPhysics:
         self._rollout.close()
 
 
+class ReplayPhysics:
+    """The env's own physics work, replayed by Rollout alone: the exact (state, targets) of a timed env pass.
+
+    A free-running `RawPhysics` world is never reset, so it drifts into other contact states than the
+    env's worlds and the ratio env / raw wanders (0.79-1.15 in benchmarks/README.md). Replaying the
+    recorded start state and control of every world and step makes the physics identical, so
+    env / replay is the cost of everything that is not physics: MDP, resets, observations.
+    """
+
+    def __init__(self, model: mujoco.MjModel, num_envs: int, nthread: int, substeps: int):
+        ns = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        self.num_envs, self.substeps = num_envs, substeps
+        self.traj = np.zeros((num_envs, substeps, ns))
+        self.sens = np.zeros((num_envs, substeps, model.nsensordata))
+        self.models = [model] * num_envs
+        self.datas = [mujoco.MjData(model) for _ in range(max(nthread, 1))]
+        self._rollout = rollout.Rollout(nthread=nthread)
+        self.starts = self.controls = np.zeros(0)
+
+    def record(self, env, actions: torch.Tensor, steps: int) -> None:
+        """Step `env` as `env_rate` does (untimed), keeping each step's start states and held targets."""
+        sim = env.sim
+        self.starts = np.empty((steps, *sim.state.shape))
+        self.controls = np.empty((steps, *sim._control.shape))
+        with torch.inference_mode():
+            for i in range(steps):
+                self.starts[i] = sim.state
+                env.step(actions[i % len(actions)])
+                self.controls[i] = sim._control
+
+    def rate(self) -> float:
+        """Policy steps/s of Rollout over the recorded steps."""
+
+        def run() -> None:
+            for start, ctrl in zip(self.starts, self.controls, strict=True):
+                self._rollout.rollout(
+                    self.models, self.datas, start, ctrl, nstep=self.substeps, skip_checks=True,
+                    state=self.traj, sensordata=self.sens,
+                )
+
+        return _rate(self.num_envs * len(self.starts), run)
+
+    def close(self) -> None:
+        """Stop the thread pool."""
+        self._rollout.close()
+
+
 def export_model(tmpdir: str | Path, timestep_s: float) -> mujoco.MjModel:
     """The robot-plus-capsule MJCF written by `robot.export_xml` and compiled back from that file."""
     path = export_xml(Path(tmpdir) / "astrostab_scene.xml")
@@ -179,6 +229,16 @@ def env_rate(env, actions: torch.Tensor, steps: int, warmup: int = 3) -> float:
                 env.step(actions[i % bank])
 
         return _rate(env.num_envs * steps, run)
+
+
+def env_and_replay_rates(env, replay: ReplayPhysics, actions: torch.Tensor, steps: int) -> tuple[float, float]:
+    """(env, replay) steps/s over the same trajectory: a timed env pass, then its physics replayed alone."""
+    env_rate(env, actions, 0)  # warm-up steps
+    snapshot = env.state_dict()
+    sps = env_rate(env, actions, steps, warmup=0)
+    env.load_state_dict(snapshot)  # bitwise: the recording pass repeats the timed pass exactly
+    replay.record(env, actions, steps)
+    return sps, replay.rate()
 
 
 def policy_rate(actor: torch.nn.Module, obs, steps: int, nthread: int, warmup: int = 3) -> float:
@@ -266,6 +326,7 @@ def measure_case(
     env = StabilizeEnv(cfg.env, num_envs=num_envs, seed=seed)
     actions = random_actions(num_envs, env.num_actions, seed)
     raw = RawPhysics(model, env.sim.state.copy(), env_targets(env, actions), nthread, cfg.env.sim.substeps)
+    replay = ReplayPhysics(model, num_envs, nthread, cfg.env.sim.substeps)
     actor = obs = runner = None
     if "policy" in components:
         actor = build_actor(cfg).eval()
@@ -275,6 +336,7 @@ def measure_case(
         with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints both networks
             runner = Runner(env, cfg, log_dir=None)
     best: dict[str, float] = {}
+    pairs: list[float] = []  # env / replay of each round (same trajectory)
     split = {"collect_s": float("nan"), "learn_s": float("nan")}
 
     def keep(name: str, value: float) -> None:
@@ -288,7 +350,10 @@ def measure_case(
         for _ in range(repeats):
             keep("raw", raw.rate(steps))
             if "env" in components:
-                keep("env", env_rate(env, actions, steps))
+                env_sps, replay_sps = env_and_replay_rates(env, replay, actions, steps)
+                keep("env", env_sps)
+                keep("replay", replay_sps)
+                pairs.append(env_sps / replay_sps)
             if "policy" in components:
                 keep("policy", policy_rate(actor, obs, steps, nthread))
             if "ppo" in components:
@@ -302,6 +367,7 @@ def measure_case(
                 keep("train", rate)
     finally:
         raw.close()
+        replay.close()
         env.close()
     substeps = cfg.env.sim.substeps
     row: dict[str, Any] = {
@@ -320,7 +386,10 @@ def measure_case(
     row["raw_sps"] = best["raw"]
     if "env" in best:
         row["env_sps"], row["ratio"] = best["env"], best["env"] / best["raw"]
-    del runner, actor, env, raw
+        row["replay_sps"] = best["replay"]
+        row["env_over_replay_rounds"] = [round(x, 4) for x in pairs]
+        row["env_over_replay"] = float(np.median(pairs))
+    del runner, actor, env, raw, replay
     gc.collect()
     return row
 
@@ -490,6 +559,9 @@ def _print_row(row: dict[str, Any]) -> None:
     for name in ("env", "rollout", "policy", "ppo", "train"):
         if name in sps:
             print(f"    {name:8s} {sps[name]:10.0f} samples/s  x{ratio[name]:.3f} raw", flush=True)
+    if "replay" in sps:
+        print(f"    replay   {sps['replay']:10.0f} steps/s    env / replay (same trajectory, median of rounds) "
+              f"x{row['env_over_replay']:.3f}", flush=True)
 
 
 def run(

@@ -32,6 +32,28 @@ JOINT_NAMES = tuple(
 NUM_JOINTS = 26
 assert len(JOINT_NAMES) == NUM_JOINTS
 
+POSTURES: dict[str, dict[str, float]] = {
+    "nominal": {},
+    "brace": {
+        **{f"{s}_arm_shoulder_pitch": -2.7 for s in SIDES},
+        "left_arm_shoulder_roll": 0.15,
+        "right_arm_shoulder_roll": -0.15,
+        **{f"{s}_arm_shoulder_yaw": 0.0 for s in SIDES},
+        **{f"{s}_arm_elbow_pitch": -0.3 for s in SIDES},
+        **{f"{s}_arm_elbow_roll": 0.0 for s in SIDES},
+        **{f"{s}_arm_wrist_pitch": 0.0 for s in SIDES},
+        **{f"{s}_leg_hip_pitch": 0.0 for s in SIDES},
+        "left_leg_hip_roll": 0.05,
+        "right_leg_hip_roll": -0.05,
+        **{f"{s}_leg_hip_yaw": 0.0 for s in SIDES},
+        **{f"{s}_leg_knee": 0.15 for s in SIDES},
+        **{f"{s}_leg_ankle_pitch": 0.0 for s in SIDES},
+    },
+}
+"""Named whole-body postures; joints not named stay at mid-range. `brace` wedges the robot between
+floor and ceiling: a straight leg reaches 0.92 m below the torso origin (floor 0.9 m below the capsule
+centre), the arms 0.65 m above shoulders 0.41 m up (ceiling at 0.9 m)."""
+
 LIMBS = ("left_hand", "right_hand", "left_foot", "right_foot")
 """The four contact limbs of Table 1 ("limb contact detection") and Table 2 ("limb large contact")."""
 
@@ -95,6 +117,16 @@ class RobotIndex:
     def joint_mid(self) -> np.ndarray:
         """Mid-range joint positions: the pose that action 0 commands under eq. (4)."""
         return 0.5 * (self.joint_lower + self.joint_upper)
+
+
+def posture_targets(index: RobotIndex, name: str) -> np.ndarray:
+    """(26,) joint positions of posture `name` (see POSTURES), clipped to the joint ranges."""
+    if name not in POSTURES:
+        raise ValueError(f"unknown posture '{name}'; known: {sorted(POSTURES)}")
+    q = index.joint_mid.copy()
+    for joint, value in POSTURES[name].items():
+        q[JOINT_NAMES.index(joint)] = value
+    return np.clip(q, index.joint_lower, index.joint_upper)
 
 
 def _sensor_slice(model: mujoco.MjModel, name: str) -> np.ndarray:

@@ -35,7 +35,7 @@ from astrostab.env.observations import (
 )
 from astrostab.env.randomization import nominal_fallback, sample_starts
 from astrostab.env.state import SensorIndex, allocate, derive
-from astrostab.robot import CAPSULE_INTERIOR_M, NUM_JOINTS, load_model, nominal_qpos, resolve_index
+from astrostab.robot import CAPSULE_INTERIOR_M, NUM_JOINTS, load_model, nominal_qpos, posture_targets, resolve_index
 from astrostab.sim import CpuSim
 from astrostab.tasks.stabilize import StabilizeEnvCfg
 
@@ -76,6 +76,8 @@ class StabilizeEnv(VecEnv):
         self.joint_lower = torch.tensor(idx.joint_lower, dtype=torch.float32, device=dev)
         self.joint_upper = torch.tensor(idx.joint_upper, dtype=torch.float32, device=dev)
         self.joint_nominal = torch.tensor(idx.joint_mid, dtype=torch.float32, device=dev)
+        center = posture_targets(idx, self.cfg.actions.residual_center)
+        self.action_center = torch.tensor(center, dtype=torch.float32, device=dev)  # residual map centre
         self.nominal_qpos = torch.tensor(nominal_qpos(self.model, idx), dtype=torch.float64)
         self.sensor_index = SensorIndex.from_robot(idx, dev)
         half = torch.tensor(CAPSULE_INTERIOR_M, dtype=torch.float32, device=dev) / 2
@@ -221,7 +223,7 @@ class StabilizeEnv(VecEnv):
         if ac.mode == "absolute":
             new = act.absolute_targets(a, self.joint_lower, self.joint_upper)
         else:
-            new = act.residual_targets(a, self.joint_nominal, ac.residual_scale_rad, self.joint_lower, self.joint_upper)
+            new = act.residual_targets(a, self.action_center, ac.residual_scale_rad, self.joint_lower, self.joint_upper)
         if ac.target_filter > 0.0:
             self._targets_buf.mul_(ac.target_filter).add_(new, alpha=1.0 - ac.target_filter)
             return self._targets_buf

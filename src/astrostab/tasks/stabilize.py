@@ -30,7 +30,10 @@ class ActionCfg:
 
     mode: Literal["absolute", "residual"] = "absolute"
     residual_scale_rad: float = bounded(0.5, 0.0, 3.2, open_lo=True)
-    """Half-width of the residual map around the nominal pose (clipped to the joint range)."""
+    """Half-width of the residual map around its centre posture (clipped to the joint range)."""
+    residual_center: Literal["nominal", "brace"] = "nominal"
+    """Centre of the residual map (ours): the mid-range pose, or `robot.POSTURES["brace"]` (wedged
+    between floor and ceiling), so that action 0 already braces and the policy learns corrections."""
     target_filter: float = bounded(0.0, 0.0, 0.99)
     """Ours: first-order low-pass on joint targets, q_tar <- f q_tar + (1 - f) map(a); 0 is the paper."""
 

@@ -98,6 +98,7 @@ ADDED_KEYS = (
     "runner.latest_interval",
     "policy.final_std",
     "policy.std_anneal_iterations",
+    "env.actions.residual_center",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 

@@ -1,0 +1,100 @@
+"""What each physics lever could buy, timed on states the env really visits (prints figures; not a test).
+
+Records the start state and targets of every world and policy step of the env under random actions
+N(0, 0.3) (wall contacts included), then replays them through `mj_step` on one core for each variant
+of the model. The variants are upper bounds, not proposals: `no self-collision` removes every
+robot-robot pair (the paper keeps full-body self-collision, so filtering can only ever remove the
+pairs that cannot touch, i.e. less than this), `no contacts` removes all collision work and contact
+constraints. They show which lever is worth its fidelity checks.
+
+    python benchmarks/physics_levers.py --envs 16 --steps 50 --repeats 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import time
+
+import mujoco
+import numpy as np
+import torch
+
+from astrostab import make_env
+from astrostab.tasks.stabilize import paper
+
+
+def visited(num_envs: int, steps: int, seed: int) -> tuple[mujoco.MjModel, np.ndarray, np.ndarray]:
+    """The env's model, and the (state, targets) of every world at every policy step under random actions."""
+    env = make_env(num_envs=num_envs, seed=seed, cfg=paper())
+    gen = torch.Generator().manual_seed(seed)
+    states, controls = [], []
+    with torch.inference_mode():
+        for _ in range(steps):
+            states.append(env.sim.state.copy())
+            env.step((torch.randn(num_envs, 26, generator=gen) * 0.3).clamp(-1, 1))
+            controls.append(env.sim._control[:, 0].copy())
+    model = env.sim.model
+    env.close()
+    return model, np.concatenate(states), np.concatenate(controls)
+
+
+def variants(base: mujoco.MjModel) -> dict[str, tuple[mujoco.MjModel, int]]:
+    """name -> (model, physics steps per 10 ms policy step)."""
+    out: dict[str, tuple[mujoco.MjModel, int]] = {"baseline (1 ms, Newton 50 it.)": (base, 10)}
+    robot = base.geom_bodyid > 0
+    m = _copy(base)
+    m.geom_contype[robot], m.geom_conaffinity[robot] = 2, 1  # robot: touches walls (contype 1)...
+    m.geom_contype[~robot], m.geom_conaffinity[~robot] = 1, 2  # ...never itself
+    out["no self-collision (bound)"] = (m, 10)
+    m = _copy(base)
+    m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    out["no contacts at all (bound)"] = (m, 10)
+    m = _copy(base)
+    m.opt.iterations = 10
+    out["Newton 10 iterations"] = (m, 10)
+    m = _copy(base)
+    m.opt.timestep = 0.002
+    out["2 ms timestep (5 substeps)"] = (m, 5)
+    return out
+
+
+def _copy(model: mujoco.MjModel) -> mujoco.MjModel:
+    return copy.deepcopy(model)
+
+
+def rate(model: mujoco.MjModel, substeps: int, states: np.ndarray, controls: np.ndarray, repeats: int
+         ) -> tuple[float, float]:
+    """(policy steps/s, mean contacts) of replaying every recorded (state, targets) for `substeps` steps."""
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    data = mujoco.MjData(model)
+    best, ncon, n = 0.0, 0, 0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for state, ctrl in zip(states, controls, strict=True):
+            mujoco.mj_setState(model, data, state, spec)
+            data.ctrl[:] = ctrl
+            for _ in range(substeps):
+                mujoco.mj_step(model, data)
+                ncon += data.ncon
+                n += 1
+        best = max(best, len(states) / (time.perf_counter() - t0))
+    return best, ncon / n
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--envs", type=int, default=16)
+    ap.add_argument("--steps", type=int, default=50, help="policy steps recorded per env")
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    model, states, controls = visited(args.envs, args.steps, seed=0)
+    print(f"{len(states)} visited (state, targets) pairs, one core, best of {args.repeats}")
+    rows = [(name, *rate(m, k, states, controls, args.repeats)) for name, (m, k) in variants(model).items()]
+    base = rows[0][1]
+    for name, sps, ncon in rows:
+        print(f"  {name:32s} {sps:8,.0f} policy steps/s  x{sps / base:.2f}   contacts/step {ncon:5.1f}")
+
+
+if __name__ == "__main__":
+    main()
