@@ -85,6 +85,27 @@ def _throughput_drift(metrics: Path, steps_per_iteration: int) -> tuple[float | 
     return first, last, 100.0 * (last / first - 1.0)
 
 
+def _split_drift(metrics: Path) -> dict[str, float | None]:
+    """Drift of the collection and of the PPO update separately (last vs first quarter of mean seconds), in %:
+    which half of an iteration moved, and the mean episode length of both quarters (a policy that ends
+    its episodes sooner resets more, which moves the collection time without anything degrading)."""
+    rows = [json.loads(line) for line in metrics.read_text().splitlines() if line.strip()]
+    q = len(rows) // 4
+    if q < 1:
+        return {}
+
+    def mean(key: str, part: list[dict]) -> float:
+        vals = [r[key] for r in part if r.get(key) is not None]
+        return float(np.mean(vals)) if vals else float("nan")
+
+    first, last = rows[:q], rows[-q:]
+    return {
+        "collect_s_first_last": [mean("collect_s", first), mean("collect_s", last)],
+        "learn_s_first_last": [mean("learn_s", first), mean("learn_s", last)],
+        "episode_length_first_last": [mean("mean_episode_length", first), mean("mean_episode_length", last)],
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--minutes", type=float, default=30.0, help="total soak duration (default 30)")
@@ -188,6 +209,9 @@ def main(argv: list[str] | None = None) -> int:
         "rss_mb_first": samples[0]["rss_mb"] if samples else None,
         "rss_mb_last": samples[-1]["rss_mb"] if samples else None,
         "rss_samples": len(samples),
+        "rss_trace": [[s["t_s"], s["segment"], s["iteration"], round(s["rss_mb"], 1)]
+                      for s in samples[:: max(1, len(samples) // 200)]],
+        "split": _split_drift(metrics) if logged else {},
         "kill": kill,
         "run_dir": str(run_dir),
     }

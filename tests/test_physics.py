@@ -42,9 +42,8 @@ def test_momentum_is_conserved_in_free_float(timestep, ang_tol):
     assert np.linalg.norm(l1 - l0) <= ang_tol * np.linalg.norm(l0)
 
 
-def test_reference_push_against_the_floor():
-    # the straight legs pressed into the floor: the floor's normal force balances the net momentum change
-    model = load_model()
+def _reference_push(model, seconds: float = 0.4):
+    """Drift down at 0.3 m/s with straight legs into the floor; (wall impulse, momentum before, after)."""
     index = resolve_index(model)
     data = mujoco.MjData(model)
     data.qpos[:] = nominal_qpos(model, index)
@@ -56,7 +55,7 @@ def test_reference_push_against_the_floor():
     p0, _ = _momenta(model, data)
     impulse = np.zeros(3)
     force = np.zeros(6)
-    for _ in range(400):
+    for _ in range(round(seconds / model.opt.timestep)):
         mujoco.mj_step(model, data)
         for i in range(data.ncon):
             c = data.contact[i]
@@ -67,7 +66,22 @@ def test_reference_push_against_the_floor():
                 impulse += sign * world * model.opt.timestep
     mujoco.mj_forward(model, data)
     p1, _ = _momenta(model, data)
+    return impulse, p0, p1
+
+
+def test_reference_push_against_the_floor():
+    # the straight legs pressed into the floor: the floor's normal force balances the net momentum change
+    impulse, p0, p1 = _reference_push(load_model())
     assert impulse[2] > 0.1, "the floor must push the robot up"
     # Newton: the change in momentum equals the wall impulse (no gravity, no other external force)
     np.testing.assert_allclose(p1 - p0, impulse, atol=0.02 * np.linalg.norm(impulse) + 1e-3)
     assert p1[2] > p0[2], "the push slowed the downward drift"
+
+
+def test_2ms_timestep_keeps_the_reference_push():
+    # the 2 ms lever (sim.timestep_s=0.002, substeps 5) must leave the contact dynamics of the push
+    # unchanged: the same wall impulse and final momentum as at the paper's 1 ms, within 5 %
+    ref, _, p_ref = _reference_push(load_model())
+    got, _, p_got = _reference_push(load_model(timestep_s=0.002))
+    np.testing.assert_allclose(got, ref, atol=0.05 * np.linalg.norm(ref))
+    np.testing.assert_allclose(p_got, p_ref, atol=0.05 * np.linalg.norm(ref))
