@@ -204,8 +204,18 @@ def paper() -> StabilizeEnvCfg:
 
 
 def cpu() -> StabilizeEnvCfg:
-    """Environment of the CPU training preset (differences from paper() are listed in paper-map)."""
-    return StabilizeEnvCfg()
+    """Environment of the CPU training preset (differences from paper() are listed in paper-map).
+
+    The residual map around the nominal pose keeps exploration noise physically small (exp05-exp07), and
+    2 ms physics (5 substeps, policy still at 100 Hz) halves the simulation cost with the dynamics checked
+    against 1 ms (exp09, tests/test_physics.py).
+    """
+    cfg = StabilizeEnvCfg()
+    cfg.actions.mode = "residual"
+    cfg.actions.residual_scale_rad = 0.5
+    cfg.sim.timestep_s = 0.002
+    cfg.sim.substeps = 5
+    return cfg
 
 
 PRESETS = {"paper": paper, "cpu": cpu}

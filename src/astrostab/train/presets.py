@@ -81,12 +81,14 @@ def paper() -> TrainCfg:
 
 
 def cpu() -> TrainCfg:
-    """Sized for a 2-core laptop: fewer envs, a larger learning rate, smaller initial noise."""
+    """Sized for a 2-core laptop: fewer envs, a larger learning rate, small annealed noise, 2 ms physics."""
     cfg = TrainCfg(env=stabilize.cpu())
     cfg.runner.num_envs = 256
     cfg.runner.save_interval = 25
     cfg.ppo.learning_rate = 1e-3
-    cfg.policy.init_std = 0.1
+    cfg.policy.init_std = 0.3
+    cfg.policy.final_std = 0.05
+    cfg.policy.std_anneal_iterations = 200
     return cfg
 
 
