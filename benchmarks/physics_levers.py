@@ -58,18 +58,18 @@ def variants(base: mujoco.MjModel) -> dict[str, tuple[mujoco.MjModel, int]]:
     """name -> (model, physics steps per 10 ms policy step)."""
     out: dict[str, tuple[mujoco.MjModel, int]] = {"baseline (1 ms, Newton 50 it.)": (base, 10)}
     robot = base.geom_bodyid > 0
-    m = _copy(base)
+    m = copy.deepcopy(base)
     m.geom_contype[robot], m.geom_conaffinity[robot] = 2, 1  # robot: touches walls (contype 1)...
     m.geom_contype[~robot], m.geom_conaffinity[~robot] = 1, 2  # ...never itself
     out["no self-collision (bound)"] = (m, 10)
-    m = _copy(base)
+    m = copy.deepcopy(base)
     m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     out["no contacts at all (bound)"] = (m, 10)
     out["box walls"] = (box_walls_model(base.opt.timestep), 10)
-    m = _copy(base)
+    m = copy.deepcopy(base)
     m.opt.iterations = 10
     out["Newton 10 iterations"] = (m, 10)
-    m = _copy(base)
+    m = copy.deepcopy(base)
     m.opt.timestep = 0.002
     out["2 ms timestep (5 substeps)"] = (m, 5)
     return out
@@ -96,10 +96,6 @@ def box_walls_model(timestep_s: float) -> mujoco.MjModel:
     model = mujoco.MjModel.from_xml_string(scene, assets)
     model.opt.timestep = timestep_s
     return model
-
-
-def _copy(model: mujoco.MjModel) -> mujoco.MjModel:
-    return copy.deepcopy(model)
 
 
 def rate(model: mujoco.MjModel, substeps: int, states: np.ndarray, controls: np.ndarray, repeats: int

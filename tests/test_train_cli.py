@@ -146,3 +146,17 @@ def test_cli_bad_flags_are_one_line_and_nonzero(argv, capsys):
     assert code != 0
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1, err
+
+
+def test_ship_card_names_every_commit_and_the_episodes_evaluated(tmp_path, checkpoint):
+    from astrostab.train.ship import ship
+
+    (checkpoint.parent / "git_commit.txt").write_text("aaa111\nbbb222 (resumed)\n")
+    ev = {"level": 2, "seeds": {"42": {"episodes": 7, "successes": 3, "success_rate": 3 / 7}}}
+    zero = {"level": 2, "seeds": {"42": {"episodes": 7, "successes": 1, "success_rate": 1 / 7}}}
+    (tmp_path / "ev.json").write_text(json.dumps(ev))
+    (tmp_path / "zero.json").write_text(json.dumps(zero))
+    _, card = ship(checkpoint, tmp_path / "p.pt", tmp_path / "ev.json", tmp_path / "zero.json")
+    text = card.read_text()
+    assert "commit `aaa111`, `bbb222 (resumed)`" in text
+    assert "7 deterministic runs per seed" in text and "| 42 | 43% (3/7) | 14% |" in text

@@ -84,6 +84,7 @@ class StabilizeEnv(VecEnv):
         margin = self.cfg.terminations.bounds_margin_m
         self.bounds_lower, self.bounds_upper = -half + margin, half - margin
         self.dwell_steps = max(1, round(self.cfg.terminations.success_dwell_s / self.dt))
+        self._judge = self.cfg.terminations.ang_vel_judge  # resolved once, not per step
         rc = self.cfg.rewards
         dt_scale = self.dt if rc.scale_by_dt else 1.0
         self.reward_scales = {name: getattr(rc, name) * dt_scale for name in rew.ALL_TERMS}
@@ -126,7 +127,7 @@ class StabilizeEnv(VecEnv):
         self._targets_buf = self.joint_nominal.expand(n, -1).clone()  # filtered targets (actions.target_filter)
         self.episode_sums = torch.zeros(len(rew.ALL_TERMS) + 1, n, device=dev)  # Table 2 rows + terminal
         self.stable_steps = torch.zeros(n, dtype=torch.long, device=dev)
-        vector = self.cfg.terminations.ang_vel_judge == "window_vector_mean"
+        vector = self._judge == "window_vector_mean"
         self._ang_window = torch.zeros(n, self.dwell_steps, *((3,) if vector else ()), device=dev)
         self.reason = torch.zeros(n, dtype=torch.long, device=dev)  # index into REASONS, valid where done
         self.success_history: deque[bool] = deque(maxlen=SUCCESS_WINDOW)
@@ -231,16 +232,16 @@ class StabilizeEnv(VecEnv):
 
     def _terminations(self, diverged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Resolve each env's end reason; a failure (or divergence) in the same step beats success."""
-        s, p, tc = self.state, self.curriculum.params, self.cfg.terminations
+        s, p, tc, judge = self.state, self.curriculum.params, self.cfg.terminations, self._judge
         slot = self.common_step_counter % self.dwell_steps
-        if tc.ang_vel_judge == "window_vector_mean":
+        if judge == "window_vector_mean":
             self._ang_window[:, slot] = s.base_ang_vel
             ang = term.net_turn_rate(self._ang_window)
         else:
             self._ang_window[:, slot] = s.ang_speed
-            ang = term.mean_ang_speed(self._ang_window) if tc.ang_vel_judge == "window_mean" else s.ang_speed
+            ang = term.mean_ang_speed(self._ang_window) if judge == "window_mean" else s.ang_speed
         calm = term.calm(s, p.lin_vel_min_mps, p.attitude_min_rad)
-        if tc.ang_vel_judge == "instant":
+        if judge == "instant":
             calm &= ang <= p.ang_vel_min_radps
         self.stable_steps.add_(1).mul_(calm)
         success = term.stabilized(self.stable_steps, self.dwell_steps, ang, p.ang_vel_min_radps)

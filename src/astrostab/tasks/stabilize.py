@@ -26,7 +26,7 @@ class SimCfg:
 
 @dataclass
 class ActionCfg:
-    """Action map. `absolute` is eq. (4); `residual` is ours: targets = nominal + scale * a."""
+    """Action map. `absolute` is eq. (4); `residual` is ours: targets = centre posture + scale * a."""
 
     mode: Literal["absolute", "residual"] = "absolute"
     residual_scale_rad: float = bounded(0.5, 0.0, 3.2, open_lo=True)

@@ -29,7 +29,8 @@ def ship(
     run_dir = checkpoint.parent
     rows = [r for r in _metrics(run_dir) if r["iteration"] < payload["iter"]]
     curriculum = payload["env_state"]["curriculum"]
-    commit = (run_dir / "git_commit.txt").read_text().strip() if (run_dir / "git_commit.txt").is_file() else "?"
+    commits = (run_dir / "git_commit.txt").read_text().split("\n") if (run_dir / "git_commit.txt").is_file() else []
+    commit = "`, `".join(c.strip() for c in commits if c.strip()) or "?"  # one line per (resumed) process
     policy = slim_policy(checkpoint, dest)
     cfg = load_checkpoint(policy, POLICY_KEYS)["config"]
     first_at = {}
@@ -60,7 +61,9 @@ def ship(
     if eval_json is not None:
         ev = json.loads(Path(eval_json).read_text())
         zero = json.loads(Path(zero_json).read_text()) if zero_json is not None else None
-        lines += ["", f"Evaluation (`astrostab eval`, paper protocol, level {ev['level']}, 50 deterministic runs):", ""]
+        episodes = sorted({v["episodes"] for v in ev["seeds"].values()})
+        runs = "/".join(str(e) for e in episodes)
+        lines += ["", f"Evaluation (`astrostab eval`, level {ev['level']}, {runs} deterministic runs per seed):", ""]
         lines += ["| seed | trained | zero policy |", "|---|---|---|"]
         for seed, v in ev["seeds"].items():
             z = f"{100 * zero['seeds'][seed]['success_rate']:.0f}%" if zero else "-"
