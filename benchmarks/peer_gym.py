@@ -84,8 +84,10 @@ class PeerStabilizeEnv(gym.Env):
 
     metadata: ClassVar[dict] = {"render_modes": []}
 
-    def __init__(self, xml_path: str, seed: int = 0):
-        cfg = StabilizeEnvCfg()
+    def __init__(self, xml_path: str, seed: int = 0, physics: str = "paper"):
+        from astrostab.bench import apply_physics
+
+        cfg = apply_physics(StabilizeEnvCfg(), physics)
         self.model = mujoco.MjModel.from_xml_path(xml_path)
         self.model.opt.timestep = cfg.sim.timestep_s
         self.data = mujoco.MjData(self.model)
@@ -274,9 +276,9 @@ class PeerStabilizeEnv(gym.Env):
 
 
 # ---------------------------------------------------------------------- vectorization
-def make_sync(xml_path: str, num_envs: int, seed: int = 0) -> gym.vector.SyncVectorEnv:
+def make_sync(xml_path: str, num_envs: int, seed: int = 0, physics: str = "paper") -> gym.vector.SyncVectorEnv:
     """SyncVectorEnv of `num_envs` peer envs (one process)."""
-    fns = [functools.partial(PeerStabilizeEnv, xml_path, seed + i) for i in range(num_envs)]
+    fns = [functools.partial(PeerStabilizeEnv, xml_path, seed + i, physics) for i in range(num_envs)]
     return gym.vector.SyncVectorEnv(fns)
 
 
@@ -285,8 +287,8 @@ class PeerChunk(gym.Env):
 
     metadata: ClassVar[dict] = {"render_modes": []}
 
-    def __init__(self, xml_path: str, num_envs: int, seed: int = 0):
-        self.vec = make_sync(xml_path, num_envs, seed)
+    def __init__(self, xml_path: str, num_envs: int, seed: int = 0, physics: str = "paper"):
+        self.vec = make_sync(xml_path, num_envs, seed, physics)
         self.observation_space = self.vec.observation_space
         self.action_space = self.vec.action_space
 
@@ -303,12 +305,14 @@ class PeerChunk(gym.Env):
         self.vec.close()
 
 
-def make_async(xml_path: str, num_envs: int, workers: int = 2, seed: int = 0) -> tuple[gym.vector.AsyncVectorEnv, bool]:
+def make_async(
+    xml_path: str, num_envs: int, workers: int = 2, seed: int = 0, physics: str = "paper"
+) -> tuple[gym.vector.AsyncVectorEnv, bool]:
     """AsyncVectorEnv of `workers` spawned subprocesses of num_envs / workers envs; (env, shared_memory used)."""
     if num_envs % workers:
         raise ValueError(f"peer num_envs ({num_envs}) must be a multiple of the async workers ({workers})")
     k = num_envs // workers
-    fns = [functools.partial(PeerChunk, xml_path, k, seed + j * k) for j in range(workers)]
+    fns = [functools.partial(PeerChunk, xml_path, k, seed + j * k, physics) for j in range(workers)]
     try:
         return gym.vector.AsyncVectorEnv(fns, shared_memory=True, context="spawn"), True
     except Exception as e:  # shared memory unavailable (platform, space type): fall back to pipes
@@ -367,27 +371,29 @@ def run(
     workers: int = 2,
     seed: int = 0,
     xml_path: str | None = None,
+    physics: str = "paper",
 ) -> dict[str, Any]:
     """Steps/s of astrostab (gym API), SyncVectorEnv and AsyncVectorEnv at each num_envs; ratios of astrostab."""
+    from astrostab.bench import apply_physics
     from astrostab.env import StabilizeEnv
     from astrostab.env.gym import GymVectorEnv
     from astrostab.train.presets import cpu
 
     nthread = threads or os.cpu_count() or 1
-    out: dict[str, Any] = {"threads": nthread, "workers": workers, "repeats": repeats, "rows": []}
+    out: dict[str, Any] = {"threads": nthread, "workers": workers, "repeats": repeats, "physics": physics, "rows": []}
     with tempfile.TemporaryDirectory() as tmp:
         xml = xml_path or str(export_xml(Path(tmp) / "astrostab_scene.xml"))
         for n in envs:
             k = steps or max(20, 20_000 // n)
             rng = np.random.default_rng(seed)
             actions = np.clip(rng.normal(0.0, ACTION_STD, (BANK, n, 26)), -1.0, 1.0).astype(np.float32)
-            cfg = cpu().env
+            cfg = apply_physics(cpu().env, physics)
             cfg.sim.num_threads = nthread
             ours = GymVectorEnv(StabilizeEnv(cfg, num_envs=n, seed=seed))
             ours.reset(seed=seed)
-            sync = make_sync(xml, n, seed)
+            sync = make_sync(xml, n, seed, physics)
             sync.reset(seed=seed)
-            asyn, shared = make_async(xml, n, workers, seed)
+            asyn, shared = make_async(xml, n, workers, seed, physics)
             asyn.reset(seed=seed)
             chunk = actions.reshape(BANK, workers, n // workers, 26)
             best = {"astrostab": 0.0, "sync": 0.0, "async": 0.0}

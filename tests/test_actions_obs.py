@@ -314,3 +314,43 @@ def test_relative_orientation_is_target_inverse_times_base():
     assert_close(q[0], _q((0.0, 0.0, 1.0), -60.0), atol=1e-6, rtol=1e-6)
     assert_close(q[1], _q((1.0, 0.0, 0.0), -90.0), atol=1e-6, rtol=1e-6)
     assert bool((q[:, 0] >= 0).all())
+
+
+def test_sensor_columns_read_as_views_give_the_gathered_values():
+    """The step path reads evenly spaced sensor columns as slices; they must equal the index gather."""
+    import numpy as np
+
+    from astrostab.env.state import columns, take
+
+    x = torch.arange(60.0).reshape(2, 30)
+    for idx in ([3, 4, 5], [10, 14, 18, 22], [7], [3, 10], [1, 2, 4]):
+        sel = columns(np.array(idx))
+        assert isinstance(sel, slice) == (idx != [1, 2, 4])
+        assert torch.equal(take(x, sel), x[:, idx])
+
+
+@pytest.mark.parametrize("n", [1, 7, 100, 256, 1000])
+def test_batched_quaternion_maths_is_bitwise_the_textbook_formula(n):
+    """quat_mul and quat_to_euler_xyz are written as few batched ops; they must round exactly like the
+    per-component formulas (a changed last bit would change every trajectory after it)."""
+    from astrostab.env.math import quat_mul, quat_to_euler_xyz
+
+    def mul_ref(a, b):
+        aw, ax, ay, az = a.unbind(-1)
+        bw, bx, by, bz = b.unbind(-1)
+        return torch.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], dim=-1)
+
+    def euler_ref(q):
+        w, x, y, z = q.unbind(-1)
+        roll = torch.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        pitch = torch.asin(torch.clamp(2.0 * (w * y - z * x), -1.0, 1.0))
+        yaw = torch.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        return torch.stack([roll, pitch, yaw], dim=-1)
+
+    gen = torch.Generator().manual_seed(n)
+    for dtype in (torch.float32, torch.float64):
+        a, b = (torch.nn.functional.normalize(torch.randn(n, 4, generator=gen, dtype=dtype), dim=-1) for _ in "ab")
+        assert torch.equal(quat_mul(a, b), mul_ref(a, b))
+        assert torch.equal(quat_mul(a[:1], b), mul_ref(a[:1].expand_as(b), b))  # broadcasting
+        assert torch.equal(quat_to_euler_xyz(a), euler_ref(a))

@@ -30,3 +30,15 @@ def test_replay_repeats_the_timed_env_pass_bitwise(tmp_path):
     finally:
         replay.close()
         env.close()
+
+
+def test_bench_physics_is_the_papers_unless_asked():
+    """The issue's targets are set at 1 ms x 10 substeps; the cpu preset trains at 2 ms x 5."""
+    import pytest
+
+    paper = train_cfg(4, 1)
+    assert (paper.env.sim.timestep_s, paper.env.sim.substeps) == (0.001, 10)
+    cpu = train_cfg(4, 1, physics="cpu")
+    assert (cpu.env.sim.timestep_s, cpu.env.sim.substeps) == (0.002, 5)
+    with pytest.raises(ValueError, match="physics must be one of"):
+        train_cfg(4, 1, physics="fast")

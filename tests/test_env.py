@@ -264,3 +264,55 @@ def test_observation_acted_on_survives_the_next_step_like_rsl_rl_needs():
         for k in before:
             assert torch.equal(obs[k], before[k]), f"{k} observation changed under the learner"
     e.close()
+
+
+def test_final_observation_is_the_terminal_frame_pushed_and_changes_nothing_else():
+    """keep_final_obs (Gymnasium, recording) returns the stack as it would be with the terminal frame pushed,
+    and the trajectory with it on is bitwise the one with it off."""
+    cfg = paper()
+    cfg.terminations.episode_length_steps = 4  # time-outs every 4 steps
+    envs = [astrostab.make_env(num_envs=4, seed=5, cfg=cfg) for _ in range(2)]
+    envs[0].keep_final_obs = True
+    gen = torch.Generator().manual_seed(1)
+    prev = envs[0].get_observations()["actor"].clone()
+    seen = 0
+    for _ in range(9):
+        a = _random_actions(4, gen)
+        (obs0, rew0, done0, ex0), (obs1, rew1, done1, _) = (e.step(a) for e in envs)
+        assert torch.equal(obs0["actor"], obs1["actor"]) and torch.equal(obs0["critic"], obs1["critic"])
+        assert torch.equal(rew0, rew1) and torch.equal(done0, done1)
+        if done0.any():
+            ids = done0.nonzero().squeeze(-1)
+            final = ex0["final_obs"]["actor"]
+            assert torch.equal(final[:, :-ACTOR_FRAME_DIM], prev[ids, ACTOR_FRAME_DIM:])  # history shifted by one
+            newest = final[:, -ACTOR_FRAME_DIM:]
+            nominal = envs[0].joint_nominal
+            assert torch.allclose(newest[:, :26], ex0["final_state"]["joint_pos"] - nominal)
+            assert not torch.equal(newest, obs0["actor"][ids, -ACTOR_FRAME_DIM:])  # not the reset frame
+            seen += 1
+        prev = obs0["actor"].clone()
+    assert seen == 2
+    for e in envs:
+        e.close()
+
+
+def test_derive_for_all_envs_equals_derive_by_rows():
+    """`derive` has a step-path form (all envs, written in place) and a reset form (rows): same values."""
+    import copy
+    import dataclasses
+
+    from astrostab.env.state import derive
+
+    env = astrostab.make_env(num_envs=6, seed=2)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(40):
+        env.step(_random_actions(6, gen, std=0.6))
+    env.sim.sensor[:, env.index.limb_found] = [[1.0, 0.0, 2.0, 0.0]] * 6  # contact columns non-zero too
+    env.sim.sensor[:, env.sensor_index.torso_wall.tolist()[0]] = 1.0
+    rows = copy.deepcopy(env.state)
+    derive(env.state, env.sim.qpos, env.sim.qvel, env.sim.sensordata, env.sensor_index)
+    derive(rows, env.sim.qpos, env.sim.qvel, env.sim.sensordata, env.sensor_index, torch.arange(6))
+    for f in dataclasses.fields(rows):
+        assert torch.equal(getattr(env.state, f.name), getattr(rows, f.name)), f.name
+    assert bool(env.state.torso_contact.all()) and env.state.limb_contact.sum() == 12
+    env.close()

@@ -130,6 +130,7 @@ def test_one_and_two_simulation_threads_train_identically(tmp_path):
 # ---------------------------------------------------------------------------------------------- 2. kill, resume
 KILL_RUN = ["--preset", "cpu", "--seed", "5", "--iterations", "6", "--num-envs", "4",
             "--set", "runner.num_steps_per_env=8", "--set", "runner.save_interval=2",
+            "--set", "runner.latest_interval=0",  # else the rolling save right after row 3 races the kill
             "--set", "runner.torch_threads=1", *SMALL_NETS]
 
 
@@ -155,7 +156,11 @@ def test_sigkill_then_resume_logs_each_iteration_once_and_matches_an_uninterrupt
     logged = [r["iteration"] for r in _rows(run)]
     _, payload = latest_checkpoint(run)
     resume_at = int(payload["iter"])
-    assert logged[-1] >= resume_at, "the kill should leave logged iterations that the resumed run repeats"
+    # with only numbered saves, the kill lands a whole iteration before model_4 can exist
+    assert resume_at == 3 and logged[-1] >= resume_at, (
+        f"the kill should leave logged iterations that the resumed run repeats (logged {logged}, resume at "
+        f"{resume_at})"
+    )
     # as if the kill had also torn the next row in half, and hit a checkpoint save
     with open(run / "metrics.jsonl", "a") as f:
         f.write('{"iteration": 4, "env_st')

@@ -294,13 +294,27 @@ def train_rate(runner, nthread: int) -> tuple[float, float, float]:
     return rate, split.get("collect", float("nan")), split.get("learn", float("nan"))
 
 
-def train_cfg(num_envs: int, nthread: int, steps_per_env: int = 0):
-    """presets.cpu() sized for this measurement (envs, rollout threads, rollout length)."""
+PHYSICS = {"paper": {"timestep_s": 0.001, "substeps": 10}, "cpu": {}}
+"""Physics of a measurement: the paper's 1 ms x 10 substeps (the issue's targets), or the cpu preset's own."""
+
+
+def apply_physics(env_cfg, physics: str):
+    """Set the sim timestep and substeps of `physics` (a PHYSICS key) on an env config, in place."""
+    if physics not in PHYSICS:
+        raise ValueError(f"physics must be one of {sorted(PHYSICS)}, got {physics!r}")
+    for key, value in PHYSICS[physics].items():
+        setattr(env_cfg.sim, key, value)
+    return env_cfg
+
+
+def train_cfg(num_envs: int, nthread: int, steps_per_env: int = 0, physics: str = "paper"):
+    """presets.cpu() sized for this measurement (envs, rollout threads, rollout length) with `physics`."""
     from astrostab.train.presets import cpu
 
     cfg = cpu()
     cfg.runner.num_envs = num_envs
     cfg.env.sim.num_threads = nthread
+    apply_physics(cfg.env, physics)
     if steps_per_env:
         cfg.runner.num_steps_per_env = steps_per_env
     return cfg
@@ -315,13 +329,14 @@ def measure_case(
     steps_per_env: int = 0,
     components: Sequence[str] = COMPONENTS,
     seed: int = 0,
+    physics: str = "paper",
 ) -> dict[str, Any]:
     """All selected components at one (N, T); best of `repeats` rounds, each round raw first, then the rest."""
     from astrostab.env import StabilizeEnv
     from astrostab.eval.policy import build_actor, dummy_obs
     from astrostab.train.runner import Runner
 
-    cfg = train_cfg(num_envs, nthread, steps_per_env)
+    cfg = train_cfg(num_envs, nthread, steps_per_env, physics)
     torch.manual_seed(seed)
     env = StabilizeEnv(cfg.env, num_envs=num_envs, seed=seed)
     actions = random_actions(num_envs, env.num_actions, seed)
@@ -421,7 +436,7 @@ def rss_child(argv: Sequence[str]) -> None:
     from astrostab.train.runner import Runner
 
     mode, n, t, steps, steps_per_env = argv[0], int(argv[1]), int(argv[2]), int(argv[3]), int(argv[4])
-    cfg = train_cfg(n, t, steps_per_env)
+    cfg = train_cfg(n, t, steps_per_env, argv[5] if len(argv) > 5 else "paper")
     load_model(timestep_s=cfg.env.sim.timestep_s)
     torch.zeros(8).add_(1.0)
     if mode in ("env", "train"):
@@ -436,9 +451,9 @@ def rss_child(argv: Sequence[str]) -> None:
     print(json.dumps({"mode": mode, "num_envs": n, "rss_bytes": rss, "peak_rss_bytes": _peak_rss_bytes()}))
 
 
-def _run_child(mode: str, n: int, t: int, steps: int, steps_per_env: int) -> dict[str, Any]:
+def _run_child(mode: str, n: int, t: int, steps: int, steps_per_env: int, physics: str = "paper") -> dict[str, Any]:
     code = "import sys; from astrostab.bench import rss_child; rss_child(sys.argv[1:])"
-    args = [sys.executable, "-c", code, mode, str(n), str(t), str(steps), str(steps_per_env)]
+    args = [sys.executable, "-c", code, mode, str(n), str(t), str(steps), str(steps_per_env), physics]
     paths = [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in paths if p)}
     out = subprocess.run(args, capture_output=True, text=True, env=env)
@@ -448,13 +463,13 @@ def _run_child(mode: str, n: int, t: int, steps: int, steps_per_env: int) -> dic
 
 
 def measure_rss(envs: Sequence[int], nthread: int, steps: int = 50, train: bool = False,
-                steps_per_env: int = 0) -> dict[str, Any]:
+                steps_per_env: int = 0, physics: str = "paper") -> dict[str, Any]:
     """Peak RSS of a fresh process per N (env, and env + one training iteration) minus a baseline process."""
-    base = _run_child("baseline", 1, nthread, steps, steps_per_env)
+    base = _run_child("baseline", 1, nthread, steps, steps_per_env, physics)
     rows = []
     for n in envs:
         for mode in ("env", "train") if train else ("env",):
-            r = _run_child(mode, n, nthread, steps, steps_per_env)
+            r = _run_child(mode, n, nthread, steps, steps_per_env, physics)
             r["peak_rss_per_env_bytes"] = (r["peak_rss_bytes"] - base["peak_rss_bytes"]) / n
             rows.append(r)
             print(
@@ -578,6 +593,7 @@ def run(
     peer_envs: Sequence[int] = (256,),
     peer_workers: int = 2,
     seed: int = 0,
+    physics: str = "paper",
 ) -> dict[str, Any]:
     """Measure every component at every (num_envs, threads); write JSON and PNG if asked; return the results."""
     if repeats < 1:
@@ -589,9 +605,10 @@ def run(
         raise ValueError(f"unknown components {sorted(unknown)}; known: {list(COMPONENTS)}")
     thread_list = [threads] if isinstance(threads, int) else list(threads)
     thread_list = [t if t > 0 else (os.cpu_count() or 1) for t in thread_list]
-    cfg = train_cfg(1, 1, steps_per_env)
+    cfg = train_cfg(1, 1, steps_per_env, physics)
     results: dict[str, Any] = {
         "machine": machine_info(),
+        "physics": physics,
         "substeps": cfg.env.sim.substeps,
         "timestep_s": cfg.env.sim.timestep_s,
         "num_steps_per_env": cfg.runner.num_steps_per_env,
@@ -607,15 +624,16 @@ def run(
         model = export_model(tmp, cfg.env.sim.timestep_s)
         for n in envs:
             for t in thread_list:
-                row = measure_case(n, t, model, auto_steps(n, steps), repeats, steps_per_env, components, seed)
+                row = measure_case(n, t, model, auto_steps(n, steps), repeats, steps_per_env, components, seed,
+                                   physics)
                 results["rows"].append(row)
                 _print_row(row)
         if rss:
             results["rss"] = measure_rss(envs, max(thread_list), train="train" in components,
-                                         steps_per_env=steps_per_env)
+                                         steps_per_env=steps_per_env, physics=physics)
         if peer:
             results["peer"] = load_peer().run(peer_envs, threads=max(thread_list), repeats=repeats, steps=steps,
-                                              workers=peer_workers, seed=seed)
+                                              workers=peer_workers, seed=seed, physics=physics)
     results["machine"]["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     if json_path:
         out = Path(json_path)

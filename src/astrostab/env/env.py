@@ -43,6 +43,12 @@ SUCCESS_WINDOW = 50
 """Paper Section 4: success rate over the last 50 completed episodes."""
 
 
+def _all_finite(x: torch.Tensor) -> bool:
+    """torch.isfinite(x).all(), in one reduction on the usual path: a NaN or Inf anywhere makes the sum
+    non-finite; only when the sum is (overflow of huge finite values, or a real fault) is the exact test run."""
+    return math.isfinite(float(x.sum())) or bool(torch.isfinite(x).all())
+
+
 class StabilizeEnv(VecEnv):
     """N robot astronauts in N capsules; observations are TensorDict groups `actor` and `critic`."""
 
@@ -88,6 +94,7 @@ class StabilizeEnv(VecEnv):
         rc = self.cfg.rewards
         dt_scale = self.dt if rc.scale_by_dt else 1.0
         self.reward_scales = {name: getattr(rc, name) * dt_scale for name in rew.ALL_TERMS}
+        # index tensors, read by one index_select: a strided view would change the norm's rounding
         elbow = torch.tensor(idx.elbow_ids, device=dev)
         knee = torch.tensor(idx.knee_ids, device=dev)
         params = {
@@ -110,6 +117,11 @@ class StabilizeEnv(VecEnv):
         ]
         self._term_rows = torch.tensor([i for i, *_ in self._terms], dtype=torch.long, device=dev)
         self._term_scales = torch.tensor([sc for *_, sc in self._terms], device=dev).unsqueeze(-1)
+        self._episode_reward_keys = [f"Episode_Reward/{name}" for name in (*rew.ALL_TERMS, "terminal")]
+        self._termination_keys = [f"Episode_Termination/{name}" for name in term.REASONS]
+        self._success_reason = term.REASONS.index("success")
+        # Algorithm 1's gate reads the episode means of the lin-vel and orientation rows
+        self._gate_rows = torch.tensor([rew.ALL_TERMS.index("lin_vel_exp"), rew.ALL_TERMS.index("orientation_exp")])
         tr = self.cfg.terminal_rewards
         self.terminal_values = torch.tensor([getattr(tr, r) for r in term.REASONS], device=dev)
 
@@ -178,21 +190,17 @@ class StabilizeEnv(VecEnv):
         dones = terminated | time_outs
         extras = {"time_outs": time_outs, "log": self._log_step()}
         done_ids = dones.nonzero(as_tuple=False).squeeze(-1)
-        self._push_frames()
         if done_ids.numel() > 0:
             if self.keep_final_obs:
-                extras["final_obs"] = {
-                    "actor": self.actor_stack.current[done_ids].clone(),
-                    "critic": self.critic_stack.current[done_ids].clone(),
-                }
-                s = self.state
-                extras["final_state"] = {
-                    name: getattr(s, name)[done_ids].clone()
-                    for name in ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "joint_pos")
-                }
+                extras.update(self._final_observations(done_ids))
             extras["log"].update(self._finish_episodes(done_ids))
             self._reset_envs(done_ids)
-            self._refresh_observations(done_ids)
+            derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index, done_ids)
+        # one frame per env per step, computed after the resets: a reset env's first frame is its start state
+        self._push_frames()
+        if done_ids.numel() > 0:
+            self.actor_stack.reset(done_ids, self._actor_frame[done_ids])
+            self.critic_stack.reset(done_ids, self._critic_frame[done_ids])
         if self.success_history:
             extras["log"]["Metrics/success_rate_50"] = self.success_rate
         if self.curriculum.maybe_advance(self.success_rate):
@@ -205,6 +213,8 @@ class StabilizeEnv(VecEnv):
         if actions.shape != (self.num_envs, self.num_actions):
             expected = (self.num_envs, self.num_actions)
             raise ValueError(f"actions from the policy must have shape {expected}, got {tuple(actions.shape)}")
+        if _all_finite(actions):
+            return
         finite = torch.isfinite(actions).all(dim=-1)
         if not bool(finite.all()):
             bad = (~finite).nonzero().squeeze(-1)[:8].tolist()
@@ -214,9 +224,9 @@ class StabilizeEnv(VecEnv):
 
     def _check_outputs(self) -> None:
         """Rewards and the newest frames must be finite (older frames were checked when they were new)."""
-        if not bool(torch.isfinite(self.rew_buf).all()):
+        if not _all_finite(self.rew_buf):
             raise FloatingPointError("reward is NaN or Inf: a reward term produced a non-finite value")
-        if not bool(torch.isfinite(self._critic_frame).all()):
+        if not _all_finite(self._critic_frame):
             raise FloatingPointError("observation is NaN or Inf: an observation term produced a non-finite value")
 
     def _targets(self, a: torch.Tensor) -> torch.Tensor:
@@ -254,12 +264,13 @@ class StabilizeEnv(VecEnv):
                 term.orientation_deviation(s, p.attitude_max_rad),
                 success,
                 term.time_out(self.episode_length_buf, self.max_episode_length),
-            ]
-        )
-        # priority order of the rows above, mapped to the REASONS order
+            ],
+            dim=-1,
+        )  # (N, 7): env-major, so the reductions below run over contiguous rows
+        # priority order of the columns above, mapped to the REASONS order
         order = self._priority
-        first = torch.argmax(flags.to(torch.uint8), dim=0)
-        any_flag = flags.any(dim=0)
+        first = torch.argmax(flags.view(torch.uint8), dim=-1)
+        any_flag = flags.any(dim=-1)
         self.reason = torch.where(any_flag, order[first], -1)
         time_outs = self.reason == term.REASONS.index("time_out")
         terminated = any_flag & ~time_outs
@@ -291,6 +302,19 @@ class StabilizeEnv(VecEnv):
         self.actor_stack.push(self._actor_frame)
         self.critic_stack.push(self._critic_frame)
 
+    def _final_observations(self, ids: torch.Tensor) -> dict:
+        """The last observation and base state of the envs `ids` that just ended, before their reset."""
+        actor_frame(self.state, self._actor_frame, self.joint_nominal)
+        critic_frame(self.state, self._actor_frame, self._critic_frame)
+        actor = torch.cat([self.actor_stack.current[ids, ACTOR_FRAME_DIM:], self._actor_frame[ids]], dim=-1)
+        critic = torch.cat([self.critic_stack.current[ids, CRITIC_FRAME_DIM:], self._critic_frame[ids]], dim=-1)
+        s = self.state
+        names = ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "joint_pos")
+        return {
+            "final_obs": {"actor": actor, "critic": critic},
+            "final_state": {name: getattr(s, name)[ids].clone() for name in names},
+        }
+
     def _refresh_observations(self, ids: torch.Tensor) -> None:
         """Clear the stacks of freshly reset envs `ids` and start them with their first frame."""
         derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index, ids)
@@ -302,20 +326,16 @@ class StabilizeEnv(VecEnv):
     # ------------------------------------------------------------------ episodes and resets
     def _finish_episodes(self, ids: torch.Tensor) -> dict:
         """Per-term episode sums, end reasons, success-rate window and curriculum statistics."""
-        log: dict = {}
-        for i, name in enumerate(rew.ALL_TERMS):
-            log[f"Episode_Reward/{name}"] = self.episode_sums[i, ids]
-        log["Episode_Reward/terminal"] = self.episode_sums[-1, ids]
+        sums = self.episode_sums[:, ids]  # (terms + 1, k): one gather for every row
+        log: dict = dict(zip(self._episode_reward_keys, sums.unbind(0), strict=True))
         reasons = self.reason[ids]
-        for r, name in enumerate(term.REASONS):
-            hit = reasons == r
-            log[f"Episode_Termination/{name}"] = hit.float()
-            self.termination_counts[name] += int(hit.sum())
-        self.success_history.extend((reasons == term.REASONS.index("success")).tolist())
+        hits = torch.nn.functional.one_hot(reasons, len(term.REASONS))  # (k, reasons)
+        log.update(zip(self._termination_keys, hits.T.float().unbind(0), strict=True))
+        for name, n in zip(term.REASONS, hits.sum(dim=0).tolist(), strict=True):
+            self.termination_counts[name] += n
+        self.success_history.extend(hits[:, self._success_reason].bool().tolist())
         length = self.episode_length_buf[ids].clamp_min(1).to(torch.float32)
-        li, oi = rew.ALL_TERMS.index("lin_vel_exp"), rew.ALL_TERMS.index("orientation_exp")
-        per_step = torch.stack([self.episode_sums[li, ids] / length, self.episode_sums[oi, ids] / length], dim=-1)
-        self.curriculum.record(per_step.cpu().numpy())
+        self.curriculum.record((sums[self._gate_rows] / length).T.numpy())
         return log
 
     def _reset_envs(self, ids: torch.Tensor) -> None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import torch
 
-from astrostab.env.state import MdpState
+from astrostab.env.state import Columns, MdpState, take
 
 
 def lin_vel_exp(s: MdpState, rate: float) -> torch.Tensor:
@@ -25,10 +25,10 @@ def orientation_exp(s: MdpState, rate: float) -> torch.Tensor:
     return torch.exp(-rate * s.attitude_error)
 
 
-def joint_extension_exp(s: MdpState, elbow_ids: torch.Tensor, knee_ids: torch.Tensor) -> torch.Tensor:
+def joint_extension_exp(s: MdpState, elbow_ids: Columns, knee_ids: Columns) -> torch.Tensor:
     """Reward extended elbows and knees: exp(-||q_elbow||) + exp(-||q_knee||) (Table 2 "Joint tracking")."""
-    elbow = torch.linalg.vector_norm(s.joint_pos[:, elbow_ids], dim=-1)
-    knee = torch.linalg.vector_norm(s.joint_pos[:, knee_ids], dim=-1)
+    elbow = torch.linalg.vector_norm(take(s.joint_pos, elbow_ids), dim=-1)
+    knee = torch.linalg.vector_norm(take(s.joint_pos, knee_ids), dim=-1)
     return torch.exp(-elbow) + torch.exp(-knee)
 
 

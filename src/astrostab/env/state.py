@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, fields
 
+import numpy as np
 import torch
 
 from astrostab.env.math import quat_angle_diff, quat_rotate_inverse
@@ -48,9 +50,31 @@ class MdpState:
                 t.nan_to_num_(0.0, 0.0, 0.0).mul_(keep.view(-1, *([1] * (t.dim() - 1))))
 
 
+Columns = slice | torch.Tensor
+"""Columns of a (N, C) tensor: a basic slice where they are evenly spaced (a view), else an index tensor."""
+
+
+def columns(idx) -> Columns:
+    """`idx` as a slice when it is an arithmetic progression, so that reading it is a view, not a gather.
+
+    Advanced indexing costs ~50 us per call at (256, 60) against ~3 us for a slice; the step reads the
+    sensors this way every step.
+    """
+    flat = [int(i) for i in np.asarray(idx).ravel()]
+    step = flat[1] - flat[0] if len(flat) > 1 else 1
+    if np.ndim(idx) == 1 and step > 0 and all(b - a == step for a, b in itertools.pairwise(flat)):
+        return slice(flat[0], flat[-1] + 1, step)
+    return torch.as_tensor(np.asarray(idx), dtype=torch.long)
+
+
+def take(x: torch.Tensor, cols: Columns) -> torch.Tensor:
+    """x[:, cols]: a view for a slice, one index_select (not aten::index) for an index tensor."""
+    return x[:, cols] if isinstance(cols, slice) else torch.index_select(x, 1, cols)
+
+
 @dataclass(frozen=True)
 class SensorIndex:
-    """sensordata columns as torch index tensors, built once from a RobotIndex."""
+    """sensordata columns, built once from a RobotIndex: index tensors (any rows) and their slice forms."""
 
     torque: torch.Tensor  # (26,)
     limb_found: torch.Tensor  # (4,)
@@ -58,6 +82,11 @@ class SensorIndex:
     limb_wall: torch.Tensor  # (4,)
     head_wall: int
     torso_wall: torch.Tensor  # (2,)
+    torque_cols: Columns
+    limb_found_cols: Columns
+    limb_force_cols: Columns  # the (4 x 3) block flattened row by row
+    limb_wall_cols: Columns
+    torso_wall_cols: Columns
 
     @classmethod
     def from_robot(cls, index: RobotIndex, device: str = "cpu") -> SensorIndex:
@@ -66,7 +95,9 @@ class SensorIndex:
 
         return cls(
             t(index.torque), t(index.limb_found), t(index.limb_force), t(index.limb_wall), index.head_wall,
-            t(index.torso_wall),
+            t(index.torso_wall), columns(index.torque), columns(index.limb_found),
+            torch.as_tensor(np.asarray(index.limb_force).ravel(), dtype=torch.long),
+            columns(index.limb_wall), columns(index.torso_wall),
         )
 
 
@@ -83,14 +114,15 @@ def derive(
     Base kinematics come from qpos/qvel (exact at the end of the step); contacts and torques
     from the sensors of the last substep.
     """
-    if ids is not None:
-        qpos, qvel, sensordata = qpos[ids], qvel[ids], sensordata[ids]
-    qpos, qvel, sensordata = qpos.float(), qvel.float(), sensordata.float()
+    if ids is None:
+        _derive_all(s, qpos, qvel, sensordata, index)
+        return
+    qpos, qvel, sensordata = qpos[ids].float(), qvel[ids].float(), sensordata[ids].float()
     quat = qpos[:, 3:7]
     quat = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True).clamp_min(1e-9)
     lin_vel = quat_rotate_inverse(quat, qvel[:, 0:3])  # free joint: world-frame linear velocity
     ang_vel = qvel[:, 3:6]  # free joint: body-frame angular velocity
-    target = s.target_quat if ids is None else s.target_quat[ids]
+    target = s.target_quat[ids]
     values = {
         "base_pos": qpos[:, 0:3],
         "base_quat": quat,
@@ -109,10 +141,33 @@ def derive(
         "ang_speed": torch.linalg.vector_norm(ang_vel, dim=-1),
     }
     for name, value in values.items():
-        if ids is None:
-            getattr(s, name).copy_(value)
-        else:
-            getattr(s, name)[ids] = value
+        getattr(s, name)[ids] = value
+
+
+def _derive_all(s: MdpState, qpos: torch.Tensor, qvel: torch.Tensor, sensordata: torch.Tensor, index: SensorIndex):
+    """`derive` for every env: the same float32 arithmetic, written straight into the state's tensors.
+
+    The step path's version: converting only the columns it reads and writing with `out=` saves a third of
+    the tensor ops, which at (N, <100) sizes cost their dispatch, not their maths.
+    """
+    s.base_pos.copy_(qpos[:, 0:3])
+    quat = s.base_quat
+    quat.copy_(qpos[:, 3:7])
+    quat.div_(torch.linalg.vector_norm(quat, dim=-1, keepdim=True).clamp_min_(1e-9))
+    s.base_lin_vel.copy_(quat_rotate_inverse(quat, qvel[:, 0:3].float()))  # free joint: world-frame velocity
+    s.base_ang_vel.copy_(qvel[:, 3:6])  # free joint: body-frame angular velocity
+    s.joint_pos.copy_(qpos[:, 7:])
+    s.joint_vel.copy_(qvel[:, 6:])
+    s.joint_torque.copy_(take(sensordata, index.torque_cols))  # float64 -> float32 in the copy
+    s.limb_contact.copy_(take(sensordata, index.limb_found_cols).float() > 0)  # float32 first, as on the reset path
+    force = take(sensordata, index.limb_force_cols).float().unflatten(1, index.limb_force.shape)
+    torch.linalg.vector_norm(force, dim=-1, out=s.limb_force)
+    s.limb_wall.copy_(take(sensordata, index.limb_wall_cols).float() > 0)
+    torch.gt(sensordata[:, index.head_wall].float(), 0, out=s.head_contact)
+    torch.gt(take(sensordata, index.torso_wall_cols).float().amax(dim=-1), 0, out=s.torso_contact)
+    s.attitude_error.copy_(quat_angle_diff(quat, s.target_quat))
+    torch.linalg.vector_norm(s.base_lin_vel, dim=-1, out=s.lin_speed)
+    torch.linalg.vector_norm(s.base_ang_vel, dim=-1, out=s.ang_speed)
 
 
 def allocate(num_envs: int, num_joints: int, target_quat: torch.Tensor, device: str) -> MdpState:
