@@ -308,7 +308,7 @@ def test_derive_for_all_envs_equals_derive_by_rows():
     for _ in range(40):
         env.step(_random_actions(6, gen, std=0.6))
     env.sim.sensor[:, env.index.limb_found] = [[1.0, 0.0, 2.0, 0.0]] * 6  # contact columns non-zero too
-    env.sim.sensor[:, env.sensor_index.torso_wall.tolist()[0]] = 1.0
+    env.sim.sensor[:, env.index.torso_wall[0]] = 1.0
     rows = copy.deepcopy(env.state)
     derive(env.state, env.sim.qpos, env.sim.qvel, env.sim.sensordata, env.sensor_index)
     derive(rows, env.sim.qpos, env.sim.qvel, env.sim.sensordata, env.sensor_index, torch.arange(6))

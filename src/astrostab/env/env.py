@@ -121,7 +121,8 @@ class StabilizeEnv(VecEnv):
         self._termination_keys = [f"Episode_Termination/{name}" for name in term.REASONS]
         self._success_reason = term.REASONS.index("success")
         # Algorithm 1's gate reads the episode means of the lin-vel and orientation rows
-        self._gate_rows = torch.tensor([rew.ALL_TERMS.index("lin_vel_exp"), rew.ALL_TERMS.index("orientation_exp")])
+        gate = [rew.ALL_TERMS.index("lin_vel_exp"), rew.ALL_TERMS.index("orientation_exp")]
+        self._gate_rows = torch.tensor(gate, device=dev)
         tr = self.cfg.terminal_rewards
         self.terminal_values = torch.tensor([getattr(tr, r) for r in term.REASONS], device=dev)
 

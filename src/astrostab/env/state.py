@@ -74,30 +74,21 @@ def take(x: torch.Tensor, cols: Columns) -> torch.Tensor:
 
 @dataclass(frozen=True)
 class SensorIndex:
-    """sensordata columns, built once from a RobotIndex: index tensors (any rows) and their slice forms."""
+    """sensordata columns, built once from a RobotIndex; evenly spaced ones as slices (read as views)."""
 
-    torque: torch.Tensor  # (26,)
-    limb_found: torch.Tensor  # (4,)
-    limb_force: torch.Tensor  # (4, 3)
-    limb_wall: torch.Tensor  # (4,)
+    torque: Columns  # 26
+    limb_found: Columns  # 4
+    limb_force: torch.Tensor  # the (4 limbs x 3) force columns, flattened row by row
+    limb_wall: Columns  # 4
     head_wall: int
-    torso_wall: torch.Tensor  # (2,)
-    torque_cols: Columns
-    limb_found_cols: Columns
-    limb_force_cols: Columns  # the (4 x 3) block flattened row by row
-    limb_wall_cols: Columns
-    torso_wall_cols: Columns
+    torso_wall: Columns  # 2
 
     @classmethod
     def from_robot(cls, index: RobotIndex, device: str = "cpu") -> SensorIndex:
-        def t(a):
-            return torch.as_tensor(a, dtype=torch.long, device=device)
-
+        force = torch.as_tensor(np.asarray(index.limb_force).ravel(), dtype=torch.long, device=device)
         return cls(
-            t(index.torque), t(index.limb_found), t(index.limb_force), t(index.limb_wall), index.head_wall,
-            t(index.torso_wall), columns(index.torque), columns(index.limb_found),
-            torch.as_tensor(np.asarray(index.limb_force).ravel(), dtype=torch.long),
-            columns(index.limb_wall), columns(index.torso_wall),
+            columns(index.torque), columns(index.limb_found), force, columns(index.limb_wall), index.head_wall,
+            columns(index.torso_wall),
         )
 
 
@@ -130,12 +121,12 @@ def derive(
         "base_ang_vel": ang_vel,
         "joint_pos": qpos[:, 7:],
         "joint_vel": qvel[:, 6:],
-        "joint_torque": sensordata[:, index.torque],
-        "limb_contact": (sensordata[:, index.limb_found] > 0).float(),
-        "limb_force": torch.linalg.vector_norm(sensordata[:, index.limb_force], dim=-1),
-        "limb_wall": (sensordata[:, index.limb_wall] > 0).float(),
+        "joint_torque": take(sensordata, index.torque),
+        "limb_contact": (take(sensordata, index.limb_found) > 0).float(),
+        "limb_force": torch.linalg.vector_norm(take(sensordata, index.limb_force).unflatten(1, (-1, 3)), dim=-1),
+        "limb_wall": (take(sensordata, index.limb_wall) > 0).float(),
         "head_contact": sensordata[:, index.head_wall] > 0,
-        "torso_contact": sensordata[:, index.torso_wall].amax(dim=-1) > 0,
+        "torso_contact": take(sensordata, index.torso_wall).amax(dim=-1) > 0,
         "attitude_error": quat_angle_diff(quat, target),
         "lin_speed": torch.linalg.vector_norm(lin_vel, dim=-1),
         "ang_speed": torch.linalg.vector_norm(ang_vel, dim=-1),
@@ -158,13 +149,13 @@ def _derive_all(s: MdpState, qpos: torch.Tensor, qvel: torch.Tensor, sensordata:
     s.base_ang_vel.copy_(qvel[:, 3:6])  # free joint: body-frame angular velocity
     s.joint_pos.copy_(qpos[:, 7:])
     s.joint_vel.copy_(qvel[:, 6:])
-    s.joint_torque.copy_(take(sensordata, index.torque_cols))  # float64 -> float32 in the copy
-    s.limb_contact.copy_(take(sensordata, index.limb_found_cols).float() > 0)  # float32 first, as on the reset path
-    force = take(sensordata, index.limb_force_cols).float().unflatten(1, index.limb_force.shape)
+    s.joint_torque.copy_(take(sensordata, index.torque))  # float64 -> float32 in the copy
+    s.limb_contact.copy_(take(sensordata, index.limb_found).float() > 0)  # float32 first, as on the reset path
+    force = take(sensordata, index.limb_force).float().unflatten(1, (-1, 3))
     torch.linalg.vector_norm(force, dim=-1, out=s.limb_force)
-    s.limb_wall.copy_(take(sensordata, index.limb_wall_cols).float() > 0)
+    s.limb_wall.copy_(take(sensordata, index.limb_wall).float() > 0)
     torch.gt(sensordata[:, index.head_wall].float(), 0, out=s.head_contact)
-    torch.gt(take(sensordata, index.torso_wall_cols).float().amax(dim=-1), 0, out=s.torso_contact)
+    torch.gt(take(sensordata, index.torso_wall).float().amax(dim=-1), 0, out=s.torso_contact)
     s.attitude_error.copy_(quat_angle_diff(quat, s.target_quat))
     torch.linalg.vector_norm(s.base_lin_vel, dim=-1, out=s.lin_speed)
     torch.linalg.vector_norm(s.base_ang_vel, dim=-1, out=s.ang_speed)
