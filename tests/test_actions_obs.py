@@ -170,16 +170,26 @@ def test_frame_stack_push_copies_frame():
     assert_close(st.current[:, 2:4], torch.tensor([[1.0, 2.0], [10.0, 20.0]]))
 
 
-def test_frame_stack_returned_tensor_valid_until_second_push():
-    # rsl_rl acts on obs_t, steps the env (one push), then copies obs_t into its storage
-    f1, f2, f3, _ = _frames()
-    st = FrameStack(2, 3, 2, "cpu")
-    first = st.push(f1)
-    snapshot = first.clone()
-    st.push(f2)
-    assert_close(first, snapshot)  # still the post-f1 stack after one more push
-    st.push(f3)
-    assert not torch.equal(first, snapshot)  # documented: reused after the second push
+@pytest.mark.parametrize("capacity", [6, 7, 12])
+def test_frame_stack_returned_tensor_valid_until_second_push(capacity):
+    # rsl_rl acts on obs_t, steps the env (one push), then copies obs_t into its storage; at every
+    # capacity down to the smallest allowed (2 x frames), across the moves to the buffer's front
+    st = FrameStack(2, 3, 2, "cpu", capacity=capacity)
+    history = [torch.zeros(2, 2)] * 3
+    prev = st.current
+    for k in range(1, 3 * capacity):
+        snapshot = prev.clone()
+        frame = torch.full((2, 2), float(k))
+        out = st.push(frame)
+        assert torch.equal(prev, snapshot), f"push {k} overwrote the observation before it"
+        history = [*history[1:], frame]
+        assert torch.equal(out, torch.cat(history, dim=-1)), f"push {k}: wrong frames or order"
+        prev = out
+
+
+def test_frame_stack_rejects_capacity_below_two_stacks():
+    with pytest.raises(ValueError, match="capacity must be >= 2 \\* frames = 6, got 5"):
+        FrameStack(2, 3, 2, "cpu", capacity=5)
 
 
 def test_frame_stack_order_survives_many_wraps_and_load():

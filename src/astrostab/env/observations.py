@@ -40,30 +40,47 @@ def critic_frame(s: MdpState, actor: torch.Tensor, out: torch.Tensor) -> torch.T
 class FrameStack:
     """History of the last `frames` frames, flattened oldest to newest: (N, frames * dim).
 
-    Two preallocated buffers alternate, so a push is one copy and never allocates. The tensor
-    returned by `push`/`current` stays valid until the *second* push after it: rsl_rl keeps the
-    observation it acted on across one env step (PPO.act stores it, process_env_step copies it
-    after the step), so a single-buffer ring that overwrites the oldest slot in place would
-    corrupt what PPO learns from.
+    A sliding window over a wider buffer of `capacity` frames: a push writes one frame after the
+    window and moves the window by one frame, so it copies `dim` numbers per env instead of
+    shifting the whole history (at 256 envs x 15 x 88 that shift was ~1.3 MB, the step's largest
+    copy). When the window reaches the end of the buffer, its newest `frames - 1` frames move to
+    the front once. `current` is therefore a strided view (row stride `capacity * dim`); rsl_rl
+    copies it into its storage and the first Linear layer reads strided rows directly.
+
+    The tensor returned by `push`/`current` stays valid until at least the *second* push after it:
+    rsl_rl keeps the observation it acted on across one env step (PPO.act stores it,
+    process_env_step copies it after the step). A move to the front writes frames [0, frames),
+    which a window at the end, [capacity - frames, capacity), never overlaps while
+    capacity >= 2 * frames.
     """
 
-    def __init__(self, num_envs: int, frames: int, dim: int, device: str):
-        self.num_envs, self.frames, self.dim = num_envs, frames, dim
-        self._bufs = [torch.zeros(num_envs, frames * dim, device=device) for _ in range(2)]
-        self._cur = 0
+    def __init__(self, num_envs: int, frames: int, dim: int, device: str, capacity: int = 0):
+        capacity = capacity or 4 * frames
+        if capacity < 2 * frames:
+            raise ValueError(f"FrameStack capacity must be >= 2 * frames = {2 * frames}, got {capacity}")
+        self.num_envs, self.frames, self.dim, self.capacity = num_envs, frames, dim, capacity
+        self._buf = torch.zeros(num_envs, capacity * dim, device=device)
+        self._end = frames  # the window is frames [end - frames, end) of the buffer
+        self._view = self._window()
+
+    def _window(self) -> torch.Tensor:
+        d = self.dim
+        return self._buf[:, (self._end - self.frames) * d : self._end * d]
 
     @property
     def current(self) -> torch.Tensor:
-        return self._bufs[self._cur]
+        return self._view
 
     def push(self, frame: torch.Tensor) -> torch.Tensor:
         """Append the newest frame (N, dim), dropping the oldest."""
-        src, dst = self._bufs[self._cur], self._bufs[1 - self._cur]
-        d = self.dim
-        dst[:, :-d] = src[:, d:]
-        dst[:, -d:] = frame
-        self._cur = 1 - self._cur
-        return dst
+        d, keep = self.dim, self.frames - 1
+        if self._end == self.capacity:  # move the newest frames - 1 to the front, once per capacity - frames
+            self._buf[:, : keep * d] = self._buf[:, (self._end - keep) * d : self._end * d]
+            self._end = keep
+        self._buf[:, self._end * d : (self._end + 1) * d] = frame
+        self._end += 1
+        self._view = self._window()
+        return self._view
 
     def reset(self, ids: torch.Tensor, frame: torch.Tensor) -> None:
         """Clear the history of envs `ids` and put `frame` (k, dim) as their newest frame."""
