@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from astrostab.config import ConfigError, validate
 from astrostab.env.curriculum import Curriculum, LevelParams, final_level, level_params
 from astrostab.tasks.stabilize import CurriculumCfg
 
@@ -365,3 +366,23 @@ def test_optional_success_gate_holds_the_level_until_the_rate_is_reached():
     plain = Curriculum(CurriculumCfg(check_interval_steps=1, min_episodes=1), reward_scales=(0.016, 0.023))
     plain.record(good)
     assert plain.maybe_advance(0.0) and plain.level == 2
+
+
+def test_reward_gate_off_advances_on_the_success_rate_alone():
+    # ours: a braced policy succeeds while its mean orientation reward stays below eta * mu (exp08)
+    cfg = CurriculumCfg(min_success_rate=0.5, reward_gate=False, check_interval_steps=1, min_episodes=1)
+    cur = Curriculum(cfg, reward_scales=(0.016, 0.023))
+    poor = np.array([[0.016, 0.2 * 0.023]])  # orientation reward far below eta * mu
+    cur.record(poor)
+    assert not cur.maybe_advance(0.4) and cur.level == 1
+    cur.record(poor)
+    assert cur.maybe_advance(0.5) and cur.level == 2
+    # with the reward gate on (Algorithm 1), the same statistic holds the level
+    held = Curriculum(CurriculumCfg(min_success_rate=0.5, check_interval_steps=1, min_episodes=1), (0.016, 0.023))
+    held.record(poor)
+    assert not held.maybe_advance(1.0) and held.level == 1
+
+
+def test_reward_gate_off_needs_a_success_rate():
+    with pytest.raises(ConfigError, match=r"reward_gate' is false, so 'env.curriculum.min_success_rate' must be"):
+        validate(CurriculumCfg(reward_gate=False), "env.curriculum")

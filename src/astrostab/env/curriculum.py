@@ -119,7 +119,8 @@ class Curriculum:
     def maybe_advance(self, success_rate: float = math.nan) -> bool:
         """Count one env step; every `check_interval_steps` apply Algorithm 1 line 12. True if the level rose.
 
-        `success_rate` (last 50 episodes) gates the advance only when `min_success_rate` > 0 (ours).
+        `success_rate` (last 50 episodes) gates the advance only when `min_success_rate` > 0 (ours); with
+        `reward_gate` off (ours) it is the only test.
         """
         self._steps += 1
         if self.pinned or self._steps < self.cfg.check_interval_steps or self._episodes < self.cfg.min_episodes:
@@ -130,7 +131,8 @@ class Curriculum:
         self._steps = 0
         gate = self.cfg.min_success_rate
         succeeded = gate <= 0.0 or (not math.isnan(success_rate) and success_rate >= gate)
-        if self.level < self.max_level and succeeded and np.all(self.last_statistic >= self.thresholds):
+        rewarded = not self.cfg.reward_gate or bool(np.all(self.last_statistic >= self.thresholds))
+        if self.level < self.max_level and succeeded and rewarded:
             self.set_level(self.level + 1)
             return True
         return False

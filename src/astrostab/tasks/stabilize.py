@@ -144,6 +144,9 @@ class CurriculumCfg:
     """Completed episodes needed before a check counts (ours)."""
     min_success_rate: float = bounded(0.0, 0.0, 1.0)
     """Ours, 0 = Algorithm 1 as written: also require this training success rate (last 50 episodes) to advance."""
+    reward_gate: bool = True
+    """Algorithm 1's test (mean per-step lin-vel and orientation rewards >= eta * mu). False (ours): advance on
+    `min_success_rate` alone, for policies whose path to success costs orientation reward on the way (a brace)."""
     start_level: int = bounded(1, 1)
 
     def check(self, prefix: str) -> None:
@@ -157,6 +160,11 @@ class CurriculumCfg:
             lo, hi = getattr(self, lo_key), getattr(self, hi_key)
             if any(a > b for a, b in zip(lo, hi, strict=True)):
                 raise ConfigError(f"config key '{prefix}.{lo_key}' must not exceed '{prefix}.{hi_key}'")
+        if self.enabled and not self.reward_gate and self.min_success_rate <= 0.0:
+            raise ConfigError(
+                f"config key '{prefix}.reward_gate' is false, so '{prefix}.min_success_rate' must be in (0, 1] "
+                f"(got {self.min_success_rate}): with neither test the level would rise at every check"
+            )
 
 
 @dataclass

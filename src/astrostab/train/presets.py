@@ -101,6 +101,7 @@ ADDED_KEYS = (
     "policy.final_std",
     "policy.std_anneal_iterations",
     "env.actions.residual_center",
+    "env.curriculum.reward_gate",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 
