@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
+import torch
 
 from astrostab.config import ConfigError, validate
-from astrostab.env.curriculum import Curriculum, LevelParams, final_level, level_params
+from astrostab.env.curriculum import Curriculum, LevelParams, SuccessCohort, final_level, level_params
 from astrostab.tasks.stabilize import CurriculumCfg
 
 SCALES = (1.6 * 0.01, 2.3 * 0.01)  # Table 2 mu of lin-vel / orientation times the 0.01 s policy dt
@@ -386,3 +388,68 @@ def test_reward_gate_off_advances_on_the_success_rate_alone():
 def test_reward_gate_off_needs_a_success_rate():
     with pytest.raises(ConfigError, match=r"reward_gate' is false, so 'env.curriculum.min_success_rate' must be"):
         validate(CurriculumCfg(reward_gate=False), "env.curriculum")
+
+
+# ---------------------------------------------------------------- success cohort (the gate's statistic)
+
+
+def test_cohort_counts_each_envs_first_episode_once_and_reports_when_all_ended():
+    cohort = SuccessCohort(3)
+    cohort.started(torch.tensor([0, 1, 2]))
+    # env 0 ends quickly in success and starts again: its second episode is not a member
+    assert cohort.ended(torch.tensor([0]), torch.tensor([True])) is None
+    cohort.started(torch.tensor([0]))
+    assert cohort.ended(torch.tensor([0]), torch.tensor([True])) is None
+    cohort.started(torch.tensor([0]))
+    assert math.isnan(cohort.rate)
+    assert cohort.ended(torch.tensor([1]), torch.tensor([False])) is None
+    assert cohort.ended(torch.tensor([2]), torch.tensor([False])) == pytest.approx(1 / 3)
+    assert cohort.rate == pytest.approx(1 / 3)
+    # the next cohort opened at once: env 0's running episode began before it, so it does not count
+    assert cohort.ended(torch.tensor([0]), torch.tensor([True])) is None
+    cohort.started(torch.tensor([0, 1, 2]))
+    assert cohort.ended(torch.tensor([0, 1, 2]), torch.tensor([True, True, False])) == pytest.approx(2 / 3)
+
+
+def test_cohort_is_unbiased_where_the_last_50_window_is_not():
+    # successes end at step 5, failures time out at step 100; 40 % of envs succeed per episode
+    gen = torch.Generator().manual_seed(0)
+    n = 200
+    cohort, window = SuccessCohort(n), []
+    cohort.started(torch.arange(n))
+    left = torch.zeros(n, dtype=torch.long)
+    win = torch.rand(n, generator=gen) < 0.4
+    left[:] = torch.where(win, 5, 100)
+    rates = []
+    for _ in range(400):
+        left -= 1
+        ids = (left == 0).nonzero().squeeze(-1)
+        if len(ids):
+            window.extend(win[ids].tolist())
+            rate = cohort.ended(ids, win[ids])
+            if rate is not None:
+                rates.append(rate)
+            new = torch.rand(len(ids), generator=gen) < 0.4
+            win[ids] = new
+            left[ids] = torch.where(new, 5, 100)
+            cohort.started(ids)
+    assert len(rates) >= 2 and all(abs(r - 0.4) < 0.12 for r in rates), rates
+    biased = np.mean(window[:50])  # the first 50 episodes to end are nearly all quick successes
+    assert biased > 0.9
+
+
+def test_cohort_restart_forgets_the_rate_and_resumes_from_its_state():
+    cohort = SuccessCohort(2)
+    cohort.started(torch.tensor([0, 1]))
+    cohort.ended(torch.tensor([0, 1]), torch.tensor([True, True]))
+    assert cohort.rate == 1.0
+    cohort.started(torch.tensor([1]))
+    saved = cohort.state_dict()
+    other = SuccessCohort(2)
+    other.load_state_dict(saved)
+    assert other.rate == 1.0
+    assert other.ended(torch.tensor([1]), torch.tensor([False])) is None
+    other.started(torch.tensor([0]))
+    assert other.ended(torch.tensor([0]), torch.tensor([True])) == 0.5
+    cohort.restart()
+    assert math.isnan(cohort.rate)

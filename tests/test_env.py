@@ -316,3 +316,33 @@ def test_derive_for_all_envs_equals_derive_by_rows():
         assert torch.equal(getattr(env.state, f.name), getattr(rows, f.name)), f.name
     assert bool(env.state.torso_contact.all()) and env.state.limb_contact.sum() == 12
     env.close()
+
+
+def test_success_gate_advances_only_on_a_complete_cohort_of_new_episodes():
+    # ours (curriculum.reward_gate off): the gate reads the first episode every env starts, all ended
+    cfg = paper()
+    cfg.curriculum.reward_gate = False
+    cfg.curriculum.min_success_rate = 0.5
+    cfg.curriculum.check_interval_steps = 1
+    cfg.curriculum.min_episodes = 1
+    env = astrostab.make_env(num_envs=8, seed=0, cfg=cfg)
+    zero = torch.zeros(8, 26)
+    seen_rate, advanced_at = None, None
+    for t in range(600):
+        _, _, _, extras = env.step(zero)
+        log = extras["log"]
+        if "Curriculum/cohort_success_rate" in log:
+            seen_rate = log["Curriculum/cohort_success_rate"]
+        if "Curriculum/advanced" in log:
+            advanced_at = t
+            break
+    assert advanced_at is not None, "the held-still robot never advanced from level 1"
+    assert seen_rate is not None and seen_rate >= 0.5, "advanced without a complete cohort at the gate"
+    assert env.curriculum.level == 2 and math.isnan(env.cohort.rate)  # the new level starts a new cohort
+    # a checkpointed env continues the same cohort
+    state = env.state_dict()
+    twin = astrostab.make_env(num_envs=8, seed=0, cfg=cfg)
+    twin.load_state_dict(state)
+    assert twin.cohort.state_dict()["sampled"].equal(env.cohort.state_dict()["sampled"])
+    env.close()
+    twin.close()

@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from astrostab.tasks.stabilize import CurriculumCfg
 
@@ -119,8 +120,8 @@ class Curriculum:
     def maybe_advance(self, success_rate: float = math.nan) -> bool:
         """Count one env step; every `check_interval_steps` apply Algorithm 1 line 12. True if the level rose.
 
-        `success_rate` (last 50 episodes) gates the advance only when `min_success_rate` > 0 (ours); with
-        `reward_gate` off (ours) it is the only test.
+        `success_rate` (a `SuccessCohort` rate; NaN while none is complete) gates the advance only when
+        `min_success_rate` > 0 (ours); with `reward_gate` off (ours) it is the only test.
         """
         self._steps += 1
         if self.pinned or self._steps < self.cfg.check_interval_steps or self._episodes < self.cfg.min_episodes:
@@ -172,3 +173,69 @@ class Curriculum:
         self._sum = np.asarray(state["sum"], dtype=float)
         self._episodes = int(state["episodes"])
         self._steps = int(state["steps"])
+
+
+class SuccessCohort:
+    """An unbiased success rate for the curriculum's success gate: the first episode each env starts.
+
+    The paper's metric (the last 50 completed episodes) misleads a gate twice: right after a level
+    change it still holds episodes of the easier level, and the first episodes to end at a new level
+    are the short ones, i.e. the quick successes (with it, exp15's first try climbed from level 8 to 10
+    in four iterations without a new success). A cohort takes the first episode that every one of the
+    N envs starts after it opened and reports successes / N once all N have ended; the next cohort
+    opens at once. Each env's episodes are i.i.d. at a fixed level and policy, so the rate is the
+    per-episode success probability, whatever the episode lengths.
+    """
+
+    def __init__(self, num_envs: int, device: str = "cpu"):
+        self.num_envs = num_envs
+        self._sampled = torch.zeros(num_envs, dtype=torch.bool, device=device)  # env's cohort episode began
+        self._member = torch.zeros(num_envs, dtype=torch.bool, device=device)  # current episode is that one
+        self._ended = 0
+        self._successes = 0
+        self.rate = math.nan
+        """Success rate of the last complete cohort since `restart()`, NaN until one is complete."""
+
+    def restart(self) -> None:
+        """Forget every cohort (the level changed): the next episode each env starts opens a new one."""
+        self._open()
+        self.rate = math.nan
+
+    def _open(self) -> None:
+        self._sampled.zero_()
+        self._member.zero_()
+        self._ended = self._successes = 0
+
+    def started(self, ids: torch.Tensor) -> None:
+        """Envs `ids` begin an episode: each env's first since the cohort opened joins it."""
+        new = ids[~self._sampled[ids]]
+        self._sampled[new] = True
+        self._member[new] = True
+
+    def ended(self, ids: torch.Tensor, success: torch.Tensor) -> float | None:
+        """Envs `ids` ended their episodes, `success` (k,) bool; the cohort's rate when this completed it."""
+        member = self._member[ids]
+        ended, successes = (member.sum(), (member & success).sum())
+        self._member[ids] = False
+        self._ended += int(ended)
+        self._successes += int(successes)
+        if self._ended < self.num_envs:
+            return None
+        self.rate = self._successes / self.num_envs
+        self._open()
+        return self.rate
+
+    def state_dict(self) -> dict:
+        return {
+            "sampled": self._sampled.clone(),
+            "member": self._member.clone(),
+            "ended": self._ended,
+            "successes": self._successes,
+            "rate": self.rate,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self._sampled.copy_(state["sampled"])
+        self._member.copy_(state["member"])
+        self._ended, self._successes = int(state["ended"]), int(state["successes"])
+        self.rate = float(state["rate"])

@@ -25,7 +25,7 @@ from astrostab.config import ConfigError, validate
 from astrostab.env import actions as act
 from astrostab.env import rewards as rew
 from astrostab.env import terminations as term
-from astrostab.env.curriculum import Curriculum
+from astrostab.env.curriculum import Curriculum, SuccessCohort
 from astrostab.env.observations import (
     ACTOR_FRAME_DIM,
     CRITIC_FRAME_DIM,
@@ -144,6 +144,7 @@ class StabilizeEnv(VecEnv):
         self._ang_window = torch.zeros(n, self.dwell_steps, *((3,) if vector else ()), device=dev)
         self.reason = torch.zeros(n, dtype=torch.long, device=dev)  # index into REASONS, valid where done
         self.success_history: deque[bool] = deque(maxlen=SUCCESS_WINDOW)
+        self.cohort = SuccessCohort(n, dev)  # what the curriculum's success gate reads (not the last 50)
         self.termination_counts = dict.fromkeys(term.REASONS, 0)
         self.common_step_counter = 0
 
@@ -158,6 +159,7 @@ class StabilizeEnv(VecEnv):
 
     def reset(self) -> tuple[TensorDict, dict]:
         """Reset every env (new random starts at the current curriculum level)."""
+        self.cohort.restart()  # abandoned episodes must not count for the success gate
         self._reset_envs(torch.arange(self.num_envs, device=self.device))
         self._refresh_observations(torch.arange(self.num_envs, device=self.device))
         return self.get_observations(), {}
@@ -204,8 +206,9 @@ class StabilizeEnv(VecEnv):
             self.critic_stack.reset(done_ids, self._critic_frame[done_ids])
         if self.success_history:
             extras["log"]["Metrics/success_rate_50"] = self.success_rate
-        if self.curriculum.maybe_advance(self.success_rate):
+        if self.curriculum.maybe_advance(self.cohort.rate):
             extras["log"]["Curriculum/advanced"] = 1.0
+            self.cohort.restart()
         self._check_outputs()
         return self.get_observations(), self.rew_buf, dones, extras
 
@@ -334,7 +337,11 @@ class StabilizeEnv(VecEnv):
         log.update(zip(self._termination_keys, hits.T.float().unbind(0), strict=True))
         for name, n in zip(term.REASONS, hits.sum(dim=0).tolist(), strict=True):
             self.termination_counts[name] += n
-        self.success_history.extend(hits[:, self._success_reason].bool().tolist())
+        success = hits[:, self._success_reason].bool()
+        self.success_history.extend(success.tolist())
+        cohort_rate = self.cohort.ended(ids, success)
+        if cohort_rate is not None:
+            log["Curriculum/cohort_success_rate"] = cohort_rate
         length = self.episode_length_buf[ids].clamp_min(1).to(torch.float32)
         self.curriculum.record((sums[self._gate_rows] / length).T.numpy())
         return log
@@ -344,6 +351,7 @@ class StabilizeEnv(VecEnv):
         ids_np = ids.cpu().numpy()
         qpos, qvel, sens = self._sample_contact_free(len(ids_np))
         self.sim.set_state(ids_np, qpos.numpy(), qvel.numpy(), sens)
+        self.cohort.started(ids)
         s = self.state
         for t in (s.actions, s.last_actions, s.last_last_actions):
             t[ids] = 0.0
@@ -405,6 +413,7 @@ class StabilizeEnv(VecEnv):
         st = self.state
         return {
             "curriculum": self.curriculum.state_dict(),
+            "cohort": self.cohort.state_dict(),
             "success_history": list(self.success_history),
             "termination_counts": dict(self.termination_counts),
             "common_step_counter": self.common_step_counter,
@@ -428,6 +437,10 @@ class StabilizeEnv(VecEnv):
                 f"env state has shape {tuple(state['sim_state'].shape)}, this env {self.sim.state.shape}"
             )
         self.curriculum.load_state_dict(state["curriculum"])
+        if "cohort" in state:  # absent in checkpoints of older runs: the next episodes open a new cohort
+            self.cohort.load_state_dict(state["cohort"])
+        else:
+            self.cohort.restart()
         self.success_history = deque(state["success_history"], maxlen=SUCCESS_WINDOW)
         self.termination_counts = dict(state["termination_counts"])
         self.common_step_counter = int(state["common_step_counter"])

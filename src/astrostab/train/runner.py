@@ -119,6 +119,7 @@ def _attach_metrics_file(runner: Runner, path: Path, verbose: bool) -> None:
             "mean_episode_length": float(np.mean(lg.lenbuffer)) if lg.lenbuffer else None,
             "success_rate_50": None if np.isnan(env.success_rate) else env.success_rate,
             "level": env.curriculum.level,
+            "cohort_success_rate": None if np.isnan(env.cohort.rate) else env.cohort.rate,
             "action_std": float(kwargs["action_std"].detach().mean()),
             "learning_rate": runner.alg.learning_rate,
             "losses": {k: float(v) for k, v in kwargs["loss_dict"].items()},
