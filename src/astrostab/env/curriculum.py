@@ -215,10 +215,9 @@ class SuccessCohort:
     def ended(self, ids: torch.Tensor, success: torch.Tensor) -> float | None:
         """Envs `ids` ended their episodes, `success` (k,) bool; the cohort's rate when this completed it."""
         member = self._member[ids]
-        ended, successes = (member.sum(), (member & success).sum())
+        self._ended += int(member.sum())
+        self._successes += int((member & success).sum())
         self._member[ids] = False
-        self._ended += int(ended)
-        self._successes += int(successes)
         if self._ended < self.num_envs:
             return None
         self.rate = self._successes / self.num_envs

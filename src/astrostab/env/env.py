@@ -343,7 +343,7 @@ class StabilizeEnv(VecEnv):
         if cohort_rate is not None:
             log["Curriculum/cohort_success_rate"] = cohort_rate
         length = self.episode_length_buf[ids].clamp_min(1).to(torch.float32)
-        self.curriculum.record((sums[self._gate_rows] / length).T.numpy())
+        self.curriculum.record((sums[self._gate_rows] / length).T.cpu().numpy())
         return log
 
     def _reset_envs(self, ids: torch.Tensor) -> None:

@@ -54,7 +54,7 @@ Columns = slice | torch.Tensor
 """Columns of a (N, C) tensor: a basic slice where they are evenly spaced (a view), else an index tensor."""
 
 
-def columns(idx) -> Columns:
+def columns(idx, device: str = "cpu") -> Columns:
     """`idx` as a slice when it is an arithmetic progression, so that reading it is a view, not a gather.
 
     Advanced indexing costs ~50 us per call at (256, 60) against ~3 us for a slice; the step reads the
@@ -64,7 +64,7 @@ def columns(idx) -> Columns:
     step = flat[1] - flat[0] if len(flat) > 1 else 1
     if np.ndim(idx) == 1 and step > 0 and all(b - a == step for a, b in itertools.pairwise(flat)):
         return slice(flat[0], flat[-1] + 1, step)
-    return torch.as_tensor(np.asarray(idx), dtype=torch.long)
+    return torch.as_tensor(np.asarray(idx), dtype=torch.long, device=device)
 
 
 def take(x: torch.Tensor, cols: Columns) -> torch.Tensor:
@@ -87,8 +87,8 @@ class SensorIndex:
     def from_robot(cls, index: RobotIndex, device: str = "cpu") -> SensorIndex:
         force = torch.as_tensor(np.asarray(index.limb_force).ravel(), dtype=torch.long, device=device)
         return cls(
-            columns(index.torque), columns(index.limb_found), force, columns(index.limb_wall), index.head_wall,
-            columns(index.torso_wall),
+            columns(index.torque, device), columns(index.limb_found, device), force,
+            columns(index.limb_wall, device), index.head_wall, columns(index.torso_wall, device),
         )
 
 

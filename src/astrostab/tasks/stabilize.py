@@ -143,7 +143,8 @@ class CurriculumCfg:
     min_episodes: int = bounded(16, 1)
     """Completed episodes needed before a check counts (ours)."""
     min_success_rate: float = bounded(0.0, 0.0, 1.0)
-    """Ours, 0 = Algorithm 1 as written: also require this training success rate (last 50 episodes) to advance."""
+    """Ours, 0 = Algorithm 1 as written: also require this training success rate to advance (read from a
+    `SuccessCohort`, the first episode each env starts at the level, not from the last-50 window)."""
     reward_gate: bool = True
     """Algorithm 1's test (mean per-step lin-vel and orientation rewards >= eta * mu). False (ours): advance on
     `min_success_rate` alone, for policies whose path to success costs orientation reward on the way (a brace)."""
