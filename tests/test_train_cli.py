@@ -71,6 +71,25 @@ def test_std_anneal_schedule_sets_the_rollout_std_each_iteration(tmp_path):
     assert all(1e-5 <= r["learning_rate"] <= 1e-2 for r in _rows(run))
 
 
+def test_std_cap_follows_the_levels_velocity_threshold(tmp_path, capsys):
+    from astrostab.train.presets import PolicyCfg, scheduled_std
+
+    cfg = PolicyCfg(init_std=0.3, final_std=0.2, std_anneal_iterations=4, std_lin_vel_ratio=5.0)
+    assert scheduled_std(cfg, 4, 0.04) == pytest.approx(0.2), "level 8 (v_min 0.04): the cap 0.2 does not bind"
+    assert scheduled_std(cfg, 4, 0.01) == pytest.approx(0.05), "level 9 (v_min 0.01): capped at 5 x 0.01"
+    assert scheduled_std(cfg, 0, 0.25) == pytest.approx(0.3)
+    run = tmp_path / "run"
+    sets = ["--set", "policy.init_std=0.3", "--set", "policy.final_std=0.2", "--set", "policy.std_lin_vel_ratio=5",
+            "--set", "env.curriculum.start_level=9"]
+    assert _train(run, 2, *sets) == 0
+    assert [round(r["action_std"], 6) for r in _rows(run)] == [0.05, 0.05]
+    # a cap on a learned std is a config error naming both keys
+    assert main(["train", "--preset", "cpu", "--set", "policy.final_std=0", "--set", "policy.std_lin_vel_ratio=5",
+                 "--iterations", "1", "--run-dir", str(tmp_path / "bad")]) != 0
+    err = capsys.readouterr().err
+    assert "policy.std_lin_vel_ratio" in err and "policy.final_std" in err
+
+
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
     run = tmp_path_factory.mktemp("ck")

@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from astrostab.config import bounded, to_dict
+from astrostab.config import ConfigError, bounded, to_dict
 from astrostab.tasks import stabilize
 from astrostab.tasks.stabilize import StabilizeEnvCfg
 
@@ -27,8 +27,20 @@ class PolicyCfg:
     to this over `std_anneal_iterations` (ours): the KL-adaptive learning rate stays near 1e-5, far too
     small for a learned std to move in a CPU-sized run, and low noise is what lets success be seen."""
     std_anneal_iterations: int = bounded(100, 1)
+    std_lin_vel_ratio: float = bounded(0.0, 0.0, 1000.0)
+    """0: off. > 0: the annealed std is capped at this times the current level's v_min (s/m x action
+    units; ours). Noise jitters the torso in proportion to its size, so the noise a level tolerates
+    shrinks with its velocity threshold: the exp17 policy at level 9 (v_min 0.01) succeeds 39 % of the
+    time at std 0 and 0.05, 12 % at 0.1 and 2 % at 0.2 (experiments.md, exp19). Needs `final_std` > 0."""
     obs_normalization: bool = True
     """Running mean/std normalization of observations (rsl_rl EmpiricalNormalization; paper silent)."""
+
+    def check(self, prefix: str) -> None:
+        if self.std_lin_vel_ratio > 0.0 and self.final_std == 0.0:
+            raise ConfigError(
+                f"config key '{prefix}.std_lin_vel_ratio' is {self.std_lin_vel_ratio}, which caps an annealed std, "
+                f"so '{prefix}.final_std' must be > 0 (got 0: the std is learned)"
+            )
 
 
 @dataclass
@@ -102,16 +114,24 @@ ADDED_KEYS = (
     "policy.std_anneal_iterations",
     "env.actions.residual_center",
     "env.curriculum.reward_gate",
+    "policy.std_lin_vel_ratio",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 
 
-def scheduled_std(cfg: PolicyCfg, iteration: int) -> float | None:
-    """The action std for `iteration` under the anneal schedule, or None when the std is learned."""
+def scheduled_std(cfg: PolicyCfg, iteration: int, lin_vel_min_mps: float | None = None) -> float | None:
+    """The action std for `iteration` under the anneal schedule, or None when the std is learned.
+
+    With `std_lin_vel_ratio` > 0 and the current level's `lin_vel_min_mps` given, the std is capped
+    at ratio x v_min.
+    """
     if cfg.final_std == 0.0:
         return None
     frac = min(1.0, max(0, iteration) / cfg.std_anneal_iterations)
-    return cfg.init_std + (cfg.final_std - cfg.init_std) * frac
+    std = cfg.init_std + (cfg.final_std - cfg.init_std) * frac
+    if cfg.std_lin_vel_ratio > 0.0 and lin_vel_min_mps is not None:
+        std = min(std, cfg.std_lin_vel_ratio * lin_vel_min_mps)
+    return std
 
 
 def rsl_rl_dict(cfg: TrainCfg) -> dict[str, Any]:

@@ -79,8 +79,12 @@ def _last_row(path: Path) -> dict | None:
 
 
 def set_action_std(runner: Runner, iteration: int) -> None:
-    """Apply `policy.final_std`'s anneal schedule (no-op for a learned std) before `iteration` collects."""
-    std = scheduled_std(runner.train_cfg.policy, iteration)
+    """Apply `policy.final_std`'s anneal schedule (no-op for a learned std) before `iteration` collects.
+
+    The level-scaled cap (`policy.std_lin_vel_ratio`) reads the level the iteration starts at.
+    """
+    env: StabilizeEnv = runner.env  # type: ignore[assignment]
+    std = scheduled_std(runner.train_cfg.policy, iteration, env.curriculum.params.lin_vel_min_mps)
     if std is not None:
         with torch.no_grad():
             runner.alg.actor.distribution.std_param.fill_(std)
