@@ -90,6 +90,35 @@ def test_std_cap_follows_the_levels_velocity_threshold(tmp_path, capsys):
     assert "policy.std_lin_vel_ratio" in err and "policy.final_std" in err
 
 
+def test_bf16_matmuls_round_the_mlp_and_hand_back_fp32():
+    from astrostab.train.runner import _bf16_matmuls
+
+    torch.manual_seed(0)
+    mlp = torch.nn.Sequential(torch.nn.Linear(64, 32), torch.nn.ELU(), torch.nn.Linear(32, 8))
+    x = torch.randn(16, 64)
+    ref = mlp(x)
+    _bf16_matmuls(mlp, "cpu")
+    out = mlp(x)
+    assert out.dtype == torch.float32 and all(p.dtype == torch.float32 for p in mlp.parameters())
+    err = float((out - ref).abs().max())
+    assert 0.0 < err < 0.05, f"bf16 rounding should be visible but small, got {err}"
+
+
+def test_bf16_autocast_trains_with_fp32_weights_and_storage(tmp_path):
+    import math
+
+    from astrostab.train.checkpoint import load_checkpoint
+
+    run = tmp_path / "run"
+    assert _train(run, 2, "--set", "ppo.autocast=bf16") == 0
+    rows = _rows(run)
+    assert all(math.isfinite(r["losses"]["surrogate"]) and math.isfinite(r["losses"]["value"]) for r in rows)
+    payload = load_checkpoint(run / "model_1.pt")
+    assert payload["config"]["ppo"]["autocast"] == "bf16"
+    weights = [*payload["actor_state_dict"].values(), *payload["critic_state_dict"].values()]
+    assert all(w.dtype in (torch.float32, torch.int64) for w in weights if torch.is_tensor(w))
+
+
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
     run = tmp_path_factory.mktemp("ck")

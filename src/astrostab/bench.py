@@ -307,11 +307,12 @@ def apply_physics(env_cfg, physics: str):
     return env_cfg
 
 
-def train_cfg(num_envs: int, nthread: int, steps_per_env: int = 0, physics: str = "paper"):
+def train_cfg(num_envs: int, nthread: int, steps_per_env: int = 0, physics: str = "paper", autocast: str = "off"):
     """presets.cpu() sized for this measurement (envs, rollout threads, rollout length) with `physics`."""
     from astrostab.train.presets import cpu
 
     cfg = cpu()
+    cfg.ppo.autocast = autocast
     cfg.runner.num_envs = num_envs
     cfg.env.sim.num_threads = nthread
     apply_physics(cfg.env, physics)
@@ -330,13 +331,14 @@ def measure_case(
     components: Sequence[str] = COMPONENTS,
     seed: int = 0,
     physics: str = "paper",
+    autocast: str = "off",
 ) -> dict[str, Any]:
     """All selected components at one (N, T); best of `repeats` rounds, each round raw first, then the rest."""
     from astrostab.env import StabilizeEnv
     from astrostab.eval.policy import build_actor, dummy_obs
     from astrostab.train.runner import Runner
 
-    cfg = train_cfg(num_envs, nthread, steps_per_env, physics)
+    cfg = train_cfg(num_envs, nthread, steps_per_env, physics, autocast)
     torch.manual_seed(seed)
     env = StabilizeEnv(cfg.env, num_envs=num_envs, seed=seed)
     actions = random_actions(num_envs, env.num_actions, seed)
@@ -594,6 +596,7 @@ def run(
     peer_workers: int = 2,
     seed: int = 0,
     physics: str = "paper",
+    autocast: str = "off",
 ) -> dict[str, Any]:
     """Measure every component at every (num_envs, threads); write JSON and PNG if asked; return the results."""
     if repeats < 1:
@@ -609,6 +612,7 @@ def run(
     results: dict[str, Any] = {
         "machine": machine_info(),
         "physics": physics,
+        "autocast": autocast,
         "substeps": cfg.env.sim.substeps,
         "timestep_s": cfg.env.sim.timestep_s,
         "num_steps_per_env": cfg.runner.num_steps_per_env,
@@ -625,7 +629,7 @@ def run(
         for n in envs:
             for t in thread_list:
                 row = measure_case(n, t, model, auto_steps(n, steps), repeats, steps_per_env, components, seed,
-                                   physics)
+                                   physics, autocast)
                 results["rows"].append(row)
                 _print_row(row)
         if rss:

@@ -59,6 +59,12 @@ class PPOCfg:
     schedule: Literal["adaptive", "fixed"] = "adaptive"
     desired_kl: float = bounded(0.01, 0.0, open_lo=True)
     max_grad_norm: float = bounded(1.0, 0.0, open_lo=True)
+    autocast: Literal["off", "bf16"] = "off"
+    """Ours. "bf16": the actor's and critic's MLPs run under torch.autocast in training, in the rollout and in
+    the update alike, and hand fp32 back (sampling, log-probs, losses, storage, weights and Adam stay fp32).
+    The update sits at the fp32 matmul limit; bf16 halves it where the CPU has bf16 units (AMX,
+    AVX512-BF16). Rollout and update share the rounding, so the PPO ratio starts at 1 (a bf16 update against
+    fp32 rollout log-probs would be off by ~0.08 in log-ratio at std 0.05). Not bitwise fp32's numerics."""
 
 
 @dataclass
@@ -115,6 +121,7 @@ ADDED_KEYS = (
     "env.actions.residual_center",
     "env.curriculum.reward_gate",
     "policy.std_lin_vel_ratio",
+    "ppo.autocast",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 
@@ -153,7 +160,8 @@ def rsl_rl_dict(cfg: TrainCfg) -> dict[str, Any]:
             }
         return out
 
-    algorithm = {"class_name": "rsl_rl.algorithms:PPO", **to_dict(a)}
+    ours = ("autocast",)  # applied by astrostab.train.runner.Runner, unknown to rsl_rl
+    algorithm = {"class_name": "rsl_rl.algorithms:PPO", **{k: v for k, v in to_dict(a).items() if k not in ours}}
     return {
         "num_steps_per_env": cfg.runner.num_steps_per_env,
         "save_interval": cfg.runner.save_interval,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import functools
 import json
 import os
 import random
@@ -38,6 +39,20 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def _bf16_matmuls(mlp: torch.nn.Module, device: str) -> None:
+    """Run `mlp`'s forward under bf16 autocast and hand fp32 back, so that sampling, log-probs, losses,
+    storage and the optimizer stay fp32 and only the matmuls (the learner's cost) drop to bf16."""
+    forward = mlp.forward
+
+    @functools.wraps(forward)
+    def wrapped(*args, **kwargs):
+        with torch.autocast(torch.device(device).type, dtype=torch.bfloat16):
+            out = forward(*args, **kwargs)
+        return out.float()
+
+    mlp.forward = wrapped
+
+
 class Runner(OnPolicyRunner):
     """OnPolicyRunner with astrostab checkpoints (env curriculum + RNG states, atomic, weights-only)."""
 
@@ -47,6 +62,9 @@ class Runner(OnPolicyRunner):
         torch.set_flush_denormal(True)
         self.train_cfg = cfg
         super().__init__(env, rsl_rl_dict(cfg), log_dir=log_dir, device="cpu")
+        if cfg.ppo.autocast == "bf16":
+            for model in (self.alg.actor, self.alg.critic):
+                _bf16_matmuls(model.mlp, self.device)
 
     def save(self, path: str, infos: dict | None = None) -> None:
         payload = self.alg.save()
