@@ -56,6 +56,15 @@ def test_resume_continues_exactly_like_an_uninterrupted_run(tmp_path):
     assert torch.equal(a["env_state"]["sim_state"], b["env_state"]["sim_state"])
 
 
+def test_resume_applies_a_new_fixed_learning_rate(tmp_path):
+    run = tmp_path / "run"
+    fixed = ["--set", "ppo.schedule=fixed", "--set", "ppo.learning_rate=1e-4"]
+    assert _train(run, 2, *fixed) == 0
+    assert main(["train", "--resume", str(run), "--iterations", "3", "--set", "ppo.learning_rate=3e-5"]) == 0
+    # rsl_rl's load restores the saved optimizer's 1e-4; the override must win
+    assert [r["learning_rate"] for r in _rows(run)] == [1e-4, 1e-4, 3e-5]
+
+
 def test_std_anneal_schedule_sets_the_rollout_std_each_iteration(tmp_path):
     from astrostab.train.presets import PolicyCfg, scheduled_std
 

@@ -83,6 +83,12 @@ class Runner(OnPolicyRunner):
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location=None) -> dict:
         payload = load_checkpoint(path)
         self.alg.load(payload, load_cfg, strict)
+        if self.train_cfg.ppo.schedule == "fixed":
+            # rsl_rl restores the saved optimizer's lr; a fixed rate is config, so `--resume --set
+            # ppo.learning_rate=...` must win (the adaptive rate is schedule state and stays restored)
+            self.alg.learning_rate = self.train_cfg.ppo.learning_rate
+            for group in self.alg.optimizer.param_groups:
+                group["lr"] = self.alg.learning_rate
         self.current_learning_iteration = int(payload["iter"])
         self.env.load_state_dict(payload["env_state"])
         torch.set_rng_state(payload["rng"]["torch"])
