@@ -63,8 +63,9 @@ class PPOCfg:
     """Ours. "bf16": the actor's and critic's MLPs run under torch.autocast in training, in the rollout and in
     the update alike, and hand fp32 back (sampling, log-probs, losses, storage, weights and Adam stay fp32).
     The update sits at the fp32 matmul limit; bf16 halves it where the CPU has bf16 units (AMX,
-    AVX512-BF16). Rollout and update share the rounding, so the PPO ratio starts at 1 (a bf16 update against
-    fp32 rollout log-probs would be off by ~0.08 in log-ratio at std 0.05). Not bitwise fp32's numerics."""
+    AVX512-BF16). Rollout and update share the rounding, so the PPO ratio starts at 1. rsl_rl's own
+    `use_mixed_precision` autocasts the update only, against fp32 rollout log-probs: at std 0.05 the rounding
+    alone (mean 0.0008 per action) puts ~0.08 into the log-ratio, so it is not used. Not bitwise fp32's."""
 
 
 @dataclass
