@@ -217,3 +217,20 @@ def test_ship_card_names_every_commit_and_the_episodes_evaluated(tmp_path, check
     text = card.read_text()
     assert "commit `aaa111`, `bbb222 (resumed)`" in text
     assert "7 deterministic runs per seed" in text and "| 42 | 43% (3/7) | 14% |" in text
+
+
+def test_shipped_policy_loads_with_a_complete_config():
+    """`make demo` loads it: a key added to the config since it was shipped must be filled in the file,
+    not warned about on every demo (the weights stay as shipped)."""
+    import warnings
+
+    from astrostab.cli import SHIPPED_POLICY
+    from astrostab.eval.policy import load_policy
+    from astrostab.robot import ASSETS
+
+    path = ASSETS / SHIPPED_POLICY
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _, _, payload = load_policy(path)
+    stored = json.loads(path.with_suffix(".json").read_text())
+    assert stored == json.loads(json.dumps(payload["config"])), "the .json beside it is the checkpoint's config"
