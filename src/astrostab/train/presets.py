@@ -30,8 +30,9 @@ class PolicyCfg:
     std_lin_vel_ratio: float = bounded(0.0, 0.0, 1000.0)
     """0: off. > 0: the annealed std is capped at this times the current level's v_min (s/m x action
     units; ours). Noise jitters the torso in proportion to its size, so the noise a level tolerates
-    shrinks with its velocity threshold: the exp17 policy at level 9 (v_min 0.01) succeeds 39 % of the
-    time at std 0 and 0.05, 12 % at 0.1 and 2 % at 0.2 (experiments.md, exp19). Needs `final_std` > 0."""
+    shrinks with its velocity threshold: the shipped exp17 policy at level 9 (v_min 0.01) succeeds 39 % of
+    the time at std 0 and 0 % at std 0.2 (`benchmarks/policy_noise_probe.py`; experiments.md, exp19-exp20).
+    Needs `final_std` > 0."""
     obs_normalization: bool = True
     """Running mean/std normalization of observations (rsl_rl EmpiricalNormalization; paper silent)."""
 
@@ -64,8 +65,9 @@ class PPOCfg:
     the update alike, and hand fp32 back (sampling, log-probs, losses, storage, weights and Adam stay fp32).
     The update sits at the fp32 matmul limit; bf16 halves it where the CPU has bf16 units (AMX,
     AVX512-BF16). Rollout and update share the rounding, so the PPO ratio starts at 1. rsl_rl's own
-    `use_mixed_precision` autocasts the update only, against fp32 rollout log-probs: at std 0.05 the rounding
-    alone (mean 0.0008 per action) puts ~0.08 into the log-ratio, so it is not used. Not bitwise fp32's."""
+    `use_mixed_precision` autocasts the update only, against fp32 rollout log-probs: the rounding alone
+    (measured mean 0.0008 per action) would put an estimated sqrt(26) x 0.0008 / 0.05 ~ 0.08 into the
+    log-ratio at std 0.05, so it is not used. Not bitwise fp32's numerics."""
 
 
 @dataclass
