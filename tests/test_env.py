@@ -346,3 +346,29 @@ def test_success_gate_advances_only_on_a_complete_cohort_of_new_episodes():
     assert twin.cohort.state_dict()["sampled"].equal(env.cohort.state_dict()["sampled"])
     env.close()
     twin.close()
+
+
+def test_start_target_attitude_is_each_episodes_start_and_is_saved():
+    cfg = paper()
+    cfg.target_attitude = "start"
+    e = astrostab.make_env(num_envs=16, seed=0, cfg=cfg)
+    e.curriculum.pin(9)  # tilts of up to 25 degrees
+    e.reset()
+    start = torch.from_numpy(e.sim.qpos.numpy()[:, 3:7]).float()
+    start = start / start.norm(dim=-1, keepdim=True)
+    assert torch.allclose(e.state.target_quat, start, atol=1e-6)
+    assert float(e.state.attitude_error.max()) < 1e-3, "dtheta is 0 at reset"
+    assert float(e.state.target_quat[:, 0].min()) < math.cos(math.radians(5.0) / 2), "the starts are tilted"
+    q_diff = e.get_observations()["actor"][:, -4:]
+    assert torch.allclose(q_diff, torch.tensor([1.0, 0, 0, 0]).expand(16, 4), atol=1e-3)
+    before = e.state.target_quat.clone()
+    e._reset_envs(torch.tensor([3]))
+    e._refresh_observations(torch.tensor([3]))
+    changed = (e.state.target_quat - before).abs().sum(dim=-1) > 1e-6
+    assert changed.tolist() == [i == 3 for i in range(16)], "only the reset world gets a new target"
+    f = astrostab.make_env(num_envs=16, seed=1, cfg=cfg)
+    f.load_state_dict(e.state_dict())
+    assert torch.equal(f.state.target_quat, e.state.target_quat)
+    assert torch.allclose(f.state.attitude_error, e.state.attitude_error)
+    e.close()
+    f.close()

@@ -353,6 +353,9 @@ class StabilizeEnv(VecEnv):
         self.sim.set_state(ids_np, qpos.numpy(), qvel.numpy(), sens)
         self.cohort.started(ids)
         s = self.state
+        if self.cfg.target_attitude == "start":  # hold the attitude the episode starts in
+            quat = qpos[:, 3:7].to(torch.float32)
+            s.target_quat[ids] = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True)
         for t in (s.actions, s.last_actions, s.last_last_actions):
             t[ids] = 0.0
         s.joint_vel_prev[ids] = torch.as_tensor(qvel[:, 6:], dtype=torch.float32, device=self.device)
@@ -428,6 +431,7 @@ class StabilizeEnv(VecEnv):
             "ang_window": self._ang_window.clone(),
             "episode_sums": self.episode_sums.clone(),
             "targets": self._targets_buf.clone(),
+            "target_quat": self.state.target_quat.clone(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -458,6 +462,8 @@ class StabilizeEnv(VecEnv):
         self._ang_window.copy_(state["ang_window"])
         self.episode_sums.copy_(state["episode_sums"])
         self._targets_buf.copy_(state["targets"])
+        if "target_quat" in state:  # absent in checkpoints of older runs, whose target was the fixed one
+            st.target_quat.copy_(state["target_quat"])
         derive(st, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index)
 
     def close(self) -> None:

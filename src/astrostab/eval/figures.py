@@ -169,8 +169,10 @@ def _override_starts(
     sign = torch.where(torch.rand(n, generator=gen) < 0.5, -1.0, 1.0).to(torch.float64)
     unit = torch.nn.functional.one_hot(axis, 3).to(torch.float64)
     tilt = quat_from_axis_angle(unit, sign * math.radians(tilt_deg))
-    target = env.state.target_quat.to(torch.float64)
-    quat = quat_mul(target, tilt)  # dtheta to the target is exactly the cell's tilt
+    target = torch.tensor(env.cfg.target_quat, dtype=torch.float64).expand(n, 4)
+    quat = quat_mul(target, tilt)  # tilted by exactly the cell's tilt from the fixed target
+    if env.cfg.target_attitude == "start":  # the episode holds the attitude it starts in
+        env.state.target_quat.copy_(quat)
     state = env.sim.state  # (n, nstate) numpy; basic slices below are views into it
     state[:, idx.qpos][:, 3:7] = quat.numpy()
     state[:, idx.qvel][:, 0:3] = speed * direction.numpy()  # free joint: world-frame linear velocity

@@ -39,12 +39,15 @@ class _Recorder:
     def __init__(self, env: StabilizeEnv):
         self.env = env
         self.rows: list[tuple] = []
+        self.target: np.ndarray | None = None
 
     def add(self, final: dict | None = None, steps: int | None = None) -> None:
         """Append the env's current state, or the terminal state `final` from extras["final_state"]."""
         keys = ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "joint_pos")
         s = final if final is not None else {k: getattr(self.env.state, k) for k in keys}
         steps = int(self.env.episode_length_buf[0]) if steps is None else steps
+        if not self.rows:  # an episode's first state: its target (per episode with target_attitude=start)
+            self.target = self.env.state.target_quat[0].numpy().copy()
         self.rows.append(
             (steps * self.env.dt, *(s[k][0].numpy().copy() for k in
                                    ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "joint_pos")))
@@ -60,7 +63,7 @@ class _Recorder:
             base_lin_vel=lin,
             base_ang_vel=ang,
             joint_pos=joints,
-            target_quat=self.env.state.target_quat[0].numpy().copy(),
+            target_quat=self.target,
             success=np.bool_(success),
             reason=np.str_(reason),
         )

@@ -144,9 +144,9 @@ def render_episode(
             env.generator.manual_seed(seed)
         obs, _ = env.reset()
         zero = torch.zeros(env.num_envs, env.num_actions)
-        target = env.state.target_quat[0]
         s = env.state
         for _ in range(episodes):
+            target = s.target_quat[0].clone()  # per episode with target_attitude=start
             steps = 0
             while True:
                 if steps % stride == 0:

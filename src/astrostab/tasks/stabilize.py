@@ -200,6 +200,12 @@ class StabilizeEnvCfg:
     randomization: RandomizationCfg = field(default_factory=RandomizationCfg)
     target_quat: tuple[float, float, float, float] = bounded((1.0, 0.0, 0.0, 0.0), -1.0, 1.0)
     """Target attitude (w, x, y, z, world frame): upright and capsule-aligned (ours)."""
+    target_attitude: Literal["fixed", "start"] = "fixed"
+    """Which attitude an episode must hold (the paper never says; ours). "fixed": `target_quat`, so Δθ at
+    reset is the Table 5 tilt and the task includes re-orienting by up to 25°. "start": the attitude the
+    episode starts in (Δθ = 0 at reset; stop the drift and spin without losing the attitude). The paper
+    calls re-orientation future work (Section 5) and observes q_target as a per-episode input; see
+    docs/paper-map.md."""
 
     def check(self, prefix: str) -> None:
         norm = sum(q * q for q in self.target_quat) ** 0.5

@@ -125,6 +125,7 @@ ADDED_KEYS = (
     "env.curriculum.reward_gate",
     "policy.std_lin_vel_ratio",
     "ppo.autocast",
+    "env.target_attitude",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 
