@@ -99,6 +99,31 @@ def test_std_cap_follows_the_levels_velocity_threshold(tmp_path, capsys):
     assert "policy.std_lin_vel_ratio" in err and "policy.final_std" in err
 
 
+def test_learning_rate_follows_the_std_cap(tmp_path, capsys):
+    from astrostab.train.presets import cpu, scheduled_learning_rate
+
+    cfg = cpu()
+    cfg.ppo.schedule, cfg.ppo.learning_rate = "fixed", 1e-4
+    cfg.policy.init_std, cfg.policy.final_std, cfg.policy.std_anneal_iterations = 0.3, 0.2, 4
+    cfg.policy.std_lin_vel_ratio, cfg.policy.std_cap_scales_lr = 5.0, True
+    assert scheduled_learning_rate(cfg, 4, 0.04) == pytest.approx(1e-4), "level 8: the cap does not bind"
+    assert scheduled_learning_rate(cfg, 4, 0.01) == pytest.approx(2.5e-5), "level 9: 1e-4 x 0.05 / 0.2"
+    run = tmp_path / "run"
+    sets = ["--set", "ppo.schedule=fixed", "--set", "ppo.learning_rate=1e-4", "--set", "policy.init_std=0.3",
+            "--set", "policy.final_std=0.2", "--set", "policy.std_lin_vel_ratio=5",
+            "--set", "policy.std_cap_scales_lr=true", "--set", "env.curriculum.start_level=9"]
+    assert _train(run, 2, *sets) == 0
+    rows = _rows(run)
+    assert [round(r["action_std"], 6) for r in rows] == [0.05, 0.05]
+    uncapped = [0.3, 0.3 - 0.1 / 200]  # cpu(): a 200-iteration anneal
+    assert [r["learning_rate"] for r in rows] == pytest.approx([1e-4 * 0.05 / u for u in uncapped])
+    # it scales a fixed rate: with the adaptive schedule it is a config error naming both keys
+    assert main(["train", "--preset", "cpu", "--set", "policy.std_lin_vel_ratio=5", "--set",
+                 "policy.std_cap_scales_lr=true", "--iterations", "1", "--run-dir", str(tmp_path / "bad")]) != 0
+    err = capsys.readouterr().err
+    assert "policy.std_cap_scales_lr" in err and "ppo.schedule" in err
+
+
 def test_bf16_matmuls_round_the_mlp_and_hand_back_fp32():
     from astrostab.train.runner import _bf16_matmuls
 

@@ -33,6 +33,11 @@ class PolicyCfg:
     shrinks with its velocity threshold: the shipped exp17 policy at level 9 (v_min 0.01) succeeds 39 % of
     the time at std 0 and 0 % at std 0.2 (`benchmarks/policy_noise_probe.py`; experiments.md, exp19-exp20).
     Needs `final_std` > 0."""
+    std_cap_scales_lr: bool = False
+    """Ours. Where `std_lin_vel_ratio` caps the std, scale the fixed learning rate by capped / uncapped std,
+    so that a step's KL stays what it was before the cap (a Gaussian policy's KL per step grows as
+    (lr / std)^2): at std 0.2 -> 0.05 the rate 1e-4 becomes 2.5e-5. exp20 collapsed at std 0.05 with 1e-4,
+    exp23 was stable with 3e-5. Needs `std_lin_vel_ratio` > 0 and `ppo.schedule=fixed`."""
     obs_normalization: bool = True
     """Running mean/std normalization of observations (rsl_rl EmpiricalNormalization; paper silent)."""
 
@@ -41,6 +46,11 @@ class PolicyCfg:
             raise ConfigError(
                 f"config key '{prefix}.std_lin_vel_ratio' is {self.std_lin_vel_ratio}, which caps an annealed std, "
                 f"so '{prefix}.final_std' must be > 0 (got 0: the std is learned)"
+            )
+        if self.std_cap_scales_lr and self.std_lin_vel_ratio == 0.0:
+            raise ConfigError(
+                f"config key '{prefix}.std_cap_scales_lr' is true, which follows the std cap, "
+                f"so '{prefix}.std_lin_vel_ratio' must be > 0 (got 0: no cap)"
             )
 
 
@@ -95,6 +105,13 @@ class TrainCfg:
     ppo: PPOCfg = field(default_factory=PPOCfg)
     runner: RunnerCfg = field(default_factory=RunnerCfg)
 
+    def check(self, prefix: str) -> None:
+        if self.policy.std_cap_scales_lr and self.ppo.schedule != "fixed":
+            raise ConfigError(
+                "config key 'policy.std_cap_scales_lr' is true, which scales a fixed learning rate, "
+                f"so 'ppo.schedule' must be 'fixed' (got '{self.ppo.schedule}')"
+            )
+
 
 def paper() -> TrainCfg:
     """Table 8 exactly: 4096 envs, 60 steps, 2 epochs, lr 1e-6, gamma 0.994, lambda 0.9, entropy 0.001."""
@@ -126,6 +143,7 @@ ADDED_KEYS = (
     "policy.std_lin_vel_ratio",
     "ppo.autocast",
     "env.target_attitude",
+    "policy.std_cap_scales_lr",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 
@@ -143,6 +161,17 @@ def scheduled_std(cfg: PolicyCfg, iteration: int, lin_vel_min_mps: float | None 
     if cfg.std_lin_vel_ratio > 0.0 and lin_vel_min_mps is not None:
         std = min(std, cfg.std_lin_vel_ratio * lin_vel_min_mps)
     return std
+
+
+def scheduled_learning_rate(cfg: TrainCfg, iteration: int, lin_vel_min_mps: float | None = None) -> float:
+    """The fixed learning rate for `iteration`: `ppo.learning_rate`, scaled by capped / uncapped std where
+    `policy.std_cap_scales_lr` is on and the level's cap binds."""
+    lr = cfg.ppo.learning_rate
+    if not cfg.policy.std_cap_scales_lr or lin_vel_min_mps is None:
+        return lr
+    capped = scheduled_std(cfg.policy, iteration, lin_vel_min_mps)
+    uncapped = scheduled_std(cfg.policy, iteration)
+    return lr * capped / uncapped if capped is not None and uncapped else lr
 
 
 def rsl_rl_dict(cfg: TrainCfg) -> dict[str, Any]:

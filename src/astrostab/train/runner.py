@@ -19,7 +19,7 @@ from rsl_rl.runners import OnPolicyRunner
 from astrostab.config import to_dict, validate
 from astrostab.env import StabilizeEnv
 from astrostab.train.checkpoint import LATEST, latest_checkpoint, load_checkpoint, remove_stale_temps, save_checkpoint
-from astrostab.train.presets import TrainCfg, rsl_rl_dict, scheduled_std
+from astrostab.train.presets import TrainCfg, rsl_rl_dict, scheduled_learning_rate, scheduled_std
 
 
 def git_commit() -> str:
@@ -105,13 +105,19 @@ def _last_row(path: Path) -> dict | None:
 def set_action_std(runner: Runner, iteration: int) -> None:
     """Apply `policy.final_std`'s anneal schedule (no-op for a learned std) before `iteration` collects.
 
-    The level-scaled cap (`policy.std_lin_vel_ratio`) reads the level the iteration starts at.
+    The level-scaled cap (`policy.std_lin_vel_ratio`) reads the level the iteration starts at, and so
+    does the learning rate that follows it (`policy.std_cap_scales_lr`).
     """
     env: StabilizeEnv = runner.env  # type: ignore[assignment]
-    std = scheduled_std(runner.train_cfg.policy, iteration, env.curriculum.params.lin_vel_min_mps)
+    cfg, v_min = runner.train_cfg, env.curriculum.params.lin_vel_min_mps
+    std = scheduled_std(cfg.policy, iteration, v_min)
     if std is not None:
         with torch.no_grad():
             runner.alg.actor.distribution.std_param.fill_(std)
+    if cfg.policy.std_cap_scales_lr:
+        runner.alg.learning_rate = scheduled_learning_rate(cfg, iteration, v_min)
+        for group in runner.alg.optimizer.param_groups:
+            group["lr"] = runner.alg.learning_rate
 
 
 def _attach_metrics_file(runner: Runner, path: Path, verbose: bool) -> None:
