@@ -259,3 +259,24 @@ def test_shipped_policy_loads_with_a_complete_config():
         _, _, payload = load_policy(path)
     stored = json.loads(path.with_suffix(".json").read_text())
     assert stored == json.loads(json.dumps(payload["config"])), "the .json beside it is the checkpoint's config"
+
+
+def test_actor_output_gain_zero_starts_at_the_action_maps_centre():
+    from astrostab.env import StabilizeEnv
+    from astrostab.train.presets import cpu
+    from astrostab.train.runner import Runner
+
+    cfg = cpu()
+    cfg.runner.num_envs, cfg.policy.actor_output_gain = 4, 0.0
+    env = StabilizeEnv(cfg.env, num_envs=4, seed=0)
+    try:
+        runner = Runner(env, cfg, log_dir=None)
+        obs = env.get_observations()
+        with torch.no_grad():
+            assert torch.equal(runner.alg.actor(obs), torch.zeros(4, 26)), "the untrained mean is action 0"
+            cfg.policy.actor_output_gain = 1.0
+            assert runner.alg.actor.mlp[-1].weight.abs().sum() == 0
+            default = Runner(env, cfg, log_dir=None)
+            assert float(default.alg.actor(obs).abs().max()) > 1e-3, "rsl_rl's init is not action 0"
+    finally:
+        env.close()

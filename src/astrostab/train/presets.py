@@ -38,6 +38,12 @@ class PolicyCfg:
     so that a step's KL stays what it was before the cap (a Gaussian policy's KL per step grows as
     (lr / std)^2): at std 0.2 -> 0.05 the rate 1e-4 becomes 2.5e-5. exp20 collapsed at std 0.05 with 1e-4,
     exp23 was stable with 3e-5. Needs `std_lin_vel_ratio` > 0 and `ppo.schedule=fixed`."""
+    actor_output_gain: float = bounded(1.0, 0.0, 1.0)
+    """Ours. Scales the initial weights and bias of the actor's output layer (1: rsl_rl's init). 0: the
+    untrained policy's mean is exactly action 0 for every observation, i.e. the action map's centre (the
+    brace posture with `actions.residual_center=brace`, which alone succeeds 60-70 % of the time at the
+    final level under `env.target_attitude=start`, P5), and PPO learns corrections to it. The output layer's
+    own gradient is not zero, so learning starts at once. Used at the start of a run only."""
     obs_normalization: bool = True
     """Running mean/std normalization of observations (rsl_rl EmpiricalNormalization; paper silent)."""
 
@@ -144,6 +150,7 @@ ADDED_KEYS = (
     "ppo.autocast",
     "env.target_attitude",
     "policy.std_cap_scales_lr",
+    "policy.actor_output_gain",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 

@@ -62,6 +62,12 @@ class Runner(OnPolicyRunner):
         torch.set_flush_denormal(True)
         self.train_cfg = cfg
         super().__init__(env, rsl_rl_dict(cfg), log_dir=log_dir, device="cpu")
+        gain = cfg.policy.actor_output_gain
+        if gain != 1.0:  # a resumed run loads its weights over this
+            with torch.no_grad():
+                out = self.alg.actor.mlp[-1]
+                out.weight.mul_(gain)
+                out.bias.mul_(gain)
         if cfg.ppo.autocast == "bf16":
             for model in (self.alg.actor, self.alg.critic):
                 _bf16_matmuls(model.mlp, self.device)
