@@ -280,3 +280,12 @@ def test_actor_output_gain_zero_starts_at_the_action_maps_centre():
             assert float(default.alg.actor(obs).abs().max()) > 1e-3, "rsl_rl's init is not action 0"
     finally:
         env.close()
+
+
+def test_actor_normalizer_stops_updating_after_the_given_samples(tmp_path):
+    run = tmp_path / "run"
+    assert _train(run, 3, "--set", "policy.actor_obs_normalization_until=32") == 0  # 4 envs x 8 steps: one iteration
+    payload = load_checkpoint(run / "model_2.pt")
+    actor, critic = payload["actor_state_dict"], payload["critic_state_dict"]
+    assert int(actor["obs_normalizer.count"]) == 32, "frozen after the first iteration's 32 samples"
+    assert int(critic["obs_normalizer.count"]) == 96, "the critic's keeps updating"

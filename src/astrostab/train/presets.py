@@ -46,6 +46,10 @@ class PolicyCfg:
     own gradient is not zero, so learning starts at once. Used at the start of a run only."""
     obs_normalization: bool = True
     """Running mean/std normalization of observations (rsl_rl EmpiricalNormalization; paper silent)."""
+    actor_obs_normalization_until: int = bounded(0, 0)
+    """Ours. > 0: the actor's normalizer stops updating after this many samples (rsl_rl's `until`); 0: it
+    never stops. Its running statistics move with the curriculum's state distribution, and every move changes
+    the policy's output without a gradient step; a frozen actor normalizer rules that out (exp32)."""
 
     def check(self, prefix: str) -> None:
         if self.std_lin_vel_ratio > 0.0 and self.final_std == 0.0:
@@ -151,6 +155,7 @@ ADDED_KEYS = (
     "env.target_attitude",
     "policy.std_cap_scales_lr",
     "policy.actor_output_gain",
+    "policy.actor_obs_normalization_until",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 

@@ -62,6 +62,9 @@ class Runner(OnPolicyRunner):
         torch.set_flush_denormal(True)
         self.train_cfg = cfg
         super().__init__(env, rsl_rl_dict(cfg), log_dir=log_dir, device="cpu")
+        until = cfg.policy.actor_obs_normalization_until
+        if until > 0 and cfg.policy.obs_normalization:
+            self.alg.actor.obs_normalizer.until = until
         gain = cfg.policy.actor_output_gain
         if gain != 1.0:  # a resumed run loads its weights over this
             with torch.no_grad():
