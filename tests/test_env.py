@@ -372,3 +372,17 @@ def test_start_target_attitude_is_each_episodes_start_and_is_saved():
     assert torch.allclose(f.state.attitude_error, e.state.attitude_error)
     e.close()
     f.close()
+
+
+def test_env_state_saved_before_a_reward_term_was_added_still_loads():
+    e = astrostab.make_env(num_envs=4, seed=0)
+    e.step(torch.zeros(4, 26))
+    state = e.state_dict()
+    old = state["episode_sums"]
+    state["episode_sums"] = torch.cat([old[:-2], old[-1:]])  # as saved without the last added term's row
+    f = astrostab.make_env(num_envs=4, seed=0)
+    f.load_state_dict(state)
+    assert torch.equal(f.episode_sums[:-2], old[:-2]) and torch.equal(f.episode_sums[-1], old[-1])
+    assert not f.episode_sums[-2].any()
+    e.close()
+    f.close()

@@ -375,3 +375,10 @@ def test_limb_wall_contact_counts_limbs_on_the_walls():
     s.limb_wall[2] = 1.0
     torch.testing.assert_close(rew.limb_wall_contact(s), torch.tensor([0.0, 1.0, 4.0]))
     assert "limb_wall_contact" in rew.ALL_TERMS and "limb_wall_contact" not in rew.TERMS
+
+
+def test_action_magnitude_is_the_squared_action_norm():
+    s = _state(3)
+    s.actions[1, 0] = 0.5
+    s.actions[2] = 0.1
+    torch.testing.assert_close(rew.action_magnitude(s), torch.tensor([0.0, 0.25, 26 * 0.01]))

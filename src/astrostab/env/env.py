@@ -460,7 +460,13 @@ class StabilizeEnv(VecEnv):
             t.copy_(v)
         self.stable_steps.copy_(state["stable_steps"])
         self._ang_window.copy_(state["ang_window"])
-        self.episode_sums.copy_(state["episode_sums"])
+        sums = state["episode_sums"]
+        if sums.shape[0] < self.episode_sums.shape[0]:  # saved before a reward term was added: its rows are 0
+            self.episode_sums.zero_()
+            self.episode_sums[: sums.shape[0] - 1] = sums[:-1]
+            self.episode_sums[-1] = sums[-1]  # the terminal row stays last
+        else:
+            self.episode_sums.copy_(sums)
         self._targets_buf.copy_(state["targets"])
         if "target_quat" in state:  # absent in checkpoints of older runs, whose target was the fixed one
             st.target_quat.copy_(state["target_quat"])

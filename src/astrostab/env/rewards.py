@@ -67,6 +67,13 @@ def limb_wall_contact(s: MdpState) -> torch.Tensor:
     return s.limb_wall.sum(dim=-1)
 
 
+def action_magnitude(s: MdpState) -> torch.Tensor:
+    """Penalize distance from the action map's centre: ||a_t||^2 (ours, not in Table 2). With the residual map
+    centred on the brace this is a quadratic prior toward the open-loop brace; its gradient in the policy mean
+    is unchanged by zero-mean exploration noise (E||mu + eps||^2 = ||mu||^2 + const)."""
+    return torch.sum(s.actions * s.actions, dim=-1)
+
+
 TERMS = (
     "lin_vel_exp",
     "ang_vel_exp",
@@ -81,7 +88,7 @@ TERMS = (
 )
 """Table 2 rows in table order; each name is both the function here and its RewardCfg scale."""
 
-EXTRA_TERMS = ("limb_wall_contact",)
+EXTRA_TERMS = ("limb_wall_contact", "action_magnitude")
 """Our optional terms (scale 0 in the paper preset)."""
 
 ALL_TERMS = TERMS + EXTRA_TERMS

@@ -62,6 +62,9 @@ class RewardCfg:
     joint_acc: float = bounded(-1e-8)
     limb_wall_contact: float = bounded(0.0)
     """Ours, off in the paper preset: reward per hand/foot touching a wall, to help discover bracing."""
+    action_magnitude: float = bounded(0.0, None, 0.0)
+    """Ours, off in both presets (<= 0): scale of ||a_t||^2, a prior toward the action map's centre (the brace
+    with `actions.residual_center=brace`); exp33."""
     lin_vel_rate: float = bounded(4.0, 0.0)
     """exp(-4 ||v||), Table 2."""
     ang_vel_rate: float = bounded(3.5, 0.0)

@@ -156,6 +156,7 @@ ADDED_KEYS = (
     "policy.std_cap_scales_lr",
     "policy.actor_output_gain",
     "policy.actor_obs_normalization_until",
+    "env.rewards.action_magnitude",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 
