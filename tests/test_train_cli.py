@@ -282,10 +282,15 @@ def test_actor_output_gain_zero_starts_at_the_action_maps_centre():
         env.close()
 
 
-def test_actor_normalizer_stops_updating_after_the_given_samples(tmp_path):
+def test_actor_normalizer_stops_updating_after_the_given_samples(tmp_path, capsys):
     run = tmp_path / "run"
     assert _train(run, 3, "--set", "policy.actor_obs_normalization_until=32") == 0  # 4 envs x 8 steps: one iteration
     payload = load_checkpoint(run / "model_2.pt")
     actor, critic = payload["actor_state_dict"], payload["critic_state_dict"]
     assert int(actor["obs_normalizer.count"]) == 32, "frozen after the first iteration's 32 samples"
     assert int(critic["obs_normalizer.count"]) == 96, "the critic's keeps updating"
+    # freezing a normalizer that does not exist is a config error naming both keys
+    assert main(["train", "--preset", "cpu", "--set", "policy.actor_obs_normalization_until=32", "--set",
+                 "policy.obs_normalization=false", "--iterations", "1", "--run-dir", str(tmp_path / "bad")]) != 0
+    err = capsys.readouterr().err
+    assert "policy.actor_obs_normalization_until" in err and "policy.obs_normalization" in err

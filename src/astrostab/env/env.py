@@ -72,6 +72,7 @@ class StabilizeEnv(VecEnv):
         self.state = allocate(num_envs, NUM_JOINTS, torch.tensor(cfg.target_quat), device)
         self.curriculum = Curriculum(cfg.curriculum, self._curriculum_scales(), cfg.terminations.ang_vel_min_radps)
         self._build_buffers()
+        self._target_from_start = cfg.target_attitude == "start"  # read on every reset
         self.keep_final_obs = False
         """Put the last observation and base state of finished envs in extras (Gymnasium, recording)."""
         self.reset()
@@ -353,7 +354,7 @@ class StabilizeEnv(VecEnv):
         self.sim.set_state(ids_np, qpos.numpy(), qvel.numpy(), sens)
         self.cohort.started(ids)
         s = self.state
-        if self.cfg.target_attitude == "start":  # hold the attitude the episode starts in
+        if self._target_from_start:  # hold the attitude the episode starts in
             quat = qpos[:, 3:7].to(torch.float32)
             s.target_quat[ids] = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True)
         for t in (s.actions, s.last_actions, s.last_last_actions):

@@ -57,6 +57,11 @@ class PolicyCfg:
                 f"config key '{prefix}.std_lin_vel_ratio' is {self.std_lin_vel_ratio}, which caps an annealed std, "
                 f"so '{prefix}.final_std' must be > 0 (got 0: the std is learned)"
             )
+        if self.actor_obs_normalization_until > 0 and not self.obs_normalization:
+            raise ConfigError(
+                f"config key '{prefix}.actor_obs_normalization_until' is {self.actor_obs_normalization_until}, "
+                f"which freezes the actor's normalizer, so '{prefix}.obs_normalization' must be true (got false)"
+            )
         if self.std_cap_scales_lr and self.std_lin_vel_ratio == 0.0:
             raise ConfigError(
                 f"config key '{prefix}.std_cap_scales_lr' is true, which follows the std cap, "
@@ -182,9 +187,8 @@ def scheduled_learning_rate(cfg: TrainCfg, iteration: int, lin_vel_min_mps: floa
     lr = cfg.ppo.learning_rate
     if not cfg.policy.std_cap_scales_lr or lin_vel_min_mps is None:
         return lr
-    capped = scheduled_std(cfg.policy, iteration, lin_vel_min_mps)
-    uncapped = scheduled_std(cfg.policy, iteration)
-    return lr * capped / uncapped if capped is not None and uncapped else lr
+    # the config checks guarantee an annealed std (final_std > 0) with init_std > 0, so both are > 0
+    return lr * scheduled_std(cfg.policy, iteration, lin_vel_min_mps) / scheduled_std(cfg.policy, iteration)
 
 
 def rsl_rl_dict(cfg: TrainCfg) -> dict[str, Any]:

@@ -63,7 +63,7 @@ class Runner(OnPolicyRunner):
         self.train_cfg = cfg
         super().__init__(env, rsl_rl_dict(cfg), log_dir=log_dir, device="cpu")
         until = cfg.policy.actor_obs_normalization_until
-        if until > 0 and cfg.policy.obs_normalization:
+        if until > 0:  # PolicyCfg.check: only with obs_normalization on
             self.alg.actor.obs_normalizer.until = until
         gain = cfg.policy.actor_output_gain
         if gain != 1.0:  # a resumed run loads its weights over this
@@ -89,15 +89,19 @@ class Runner(OnPolicyRunner):
         }
         save_checkpoint(payload, path)
 
+    def set_learning_rate(self, lr: float) -> None:
+        """Set the rate rsl_rl logs and the one its optimizer steps with."""
+        self.alg.learning_rate = lr
+        for group in self.alg.optimizer.param_groups:
+            group["lr"] = lr
+
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location=None) -> dict:
         payload = load_checkpoint(path)
         self.alg.load(payload, load_cfg, strict)
         if self.train_cfg.ppo.schedule == "fixed":
             # rsl_rl restores the saved optimizer's lr; a fixed rate is config, so `--resume --set
             # ppo.learning_rate=...` must win (the adaptive rate is schedule state and stays restored)
-            self.alg.learning_rate = self.train_cfg.ppo.learning_rate
-            for group in self.alg.optimizer.param_groups:
-                group["lr"] = self.alg.learning_rate
+            self.set_learning_rate(self.train_cfg.ppo.learning_rate)
         self.current_learning_iteration = int(payload["iter"])
         self.env.load_state_dict(payload["env_state"])
         torch.set_rng_state(payload["rng"]["torch"])
@@ -124,9 +128,7 @@ def set_action_std(runner: Runner, iteration: int) -> None:
         with torch.no_grad():
             runner.alg.actor.distribution.std_param.fill_(std)
     if cfg.policy.std_cap_scales_lr:
-        runner.alg.learning_rate = scheduled_learning_rate(cfg, iteration, v_min)
-        for group in runner.alg.optimizer.param_groups:
-            group["lr"] = runner.alg.learning_rate
+        runner.set_learning_rate(scheduled_learning_rate(cfg, iteration, v_min))
 
 
 def _attach_metrics_file(runner: Runner, path: Path, verbose: bool) -> None:
