@@ -5,6 +5,7 @@ open-loop brace for `actions.residual_center=brace`) on `--envs` envs pinned at 
 the first episode of each env ends (a cohort: quick successes do not bias it). For the time-outs it
 reports which success condition of eq. (1) fails over their last 20 steps, and for the successes when
 they came. `--noise` adds white Gaussian noise of that std to the actions, as training samples them.
+`--by-start` splits the outcome by the start state: the tilt from upright, the speed and the turn rate.
 
     python benchmarks/failure_probe.py --checkpoint src/astrostab/assets/policies/stabilize_cpu.pt --level 9
     python benchmarks/failure_probe.py --checkpoint CKPT --level 21 --zero
@@ -13,11 +14,13 @@ they came. `--noise` adds white Gaussian noise of that std to the actions, as tr
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 
 import torch
 
 from astrostab.env import StabilizeEnv
+from astrostab.env.math import quat_angle_diff
 from astrostab.env.terminations import REASONS
 from astrostab.eval.policy import deterministic_actions, load_policy
 
@@ -34,6 +37,7 @@ def main() -> None:
     ap.add_argument("--noise", type=float, default=0.0)
     ap.add_argument("--envs", type=int, default=64)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--by-start", action="store_true", help="outcome by start tilt, speed and turn rate")
     args = ap.parse_args()
     torch.set_num_threads(1)
     actor, cfg, _ = load_policy(args.checkpoint)
@@ -42,6 +46,9 @@ def main() -> None:
     env.curriculum.pin(args.level)
     obs, _ = env.reset()
     p, s = env.curriculum.params, env.state
+    upright = torch.tensor([1.0, 0.0, 0.0, 0.0]).expand(n, 4)
+    start = {"tilt from upright (deg)": torch.rad2deg(quat_angle_diff(s.base_quat, upright)),
+             "speed (m/s)": s.lin_speed.clone(), "turn rate (rad/s)": s.ang_speed.clone()}
     gen = torch.Generator().manual_seed(args.seed)
     ended = torch.zeros(n, dtype=torch.bool)
     reason = torch.full((n,), -1)
@@ -77,6 +84,14 @@ def main() -> None:
     if bool(wins.any()):
         e = end_s[wins]
         print(f"  success after {e.median():.2f} s (median; quartiles {e.quantile(0.25):.2f}-{e.quantile(0.75):.2f} s)")
+    if args.by_start:
+        for name, x in start.items():
+            edges = x.quantile(torch.tensor([0.0, 1 / 3, 2 / 3, 1.0])).tolist()
+            cells = []
+            for lo, hi in itertools.pairwise(edges):
+                m = (x >= lo) & (x <= hi)
+                cells.append(f"[{lo:.3g}, {hi:.3g}]: {int((wins & m).sum())}/{int(m.sum())}")
+            print(f"  success by start {name}, terciles: " + ", ".join(cells))
     env.close()
 
 

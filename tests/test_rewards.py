@@ -382,3 +382,11 @@ def test_action_magnitude_is_the_squared_action_norm():
     s.actions[1, 0] = 0.5
     s.actions[2] = 0.1
     torch.testing.assert_close(rew.action_magnitude(s), torch.tensor([0.0, 0.25, 26 * 0.01]))
+
+
+def test_orientation_fine_exp_is_a_gaussian_in_the_attitude_error():
+    s = _state(3)
+    s.attitude_error[:] = torch.tensor([0.0, math.radians(5.0), math.radians(10.0)])
+    out = rew.orientation_fine_exp(s, width_rad=math.radians(5.0))
+    torch.testing.assert_close(out, torch.tensor([1.0, math.exp(-1.0), math.exp(-4.0)]))
+    assert "orientation_fine_exp" in rew.EXTRA_TERMS and "orientation_fine_exp" not in rew.TERMS

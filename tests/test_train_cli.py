@@ -294,3 +294,31 @@ def test_actor_normalizer_stops_updating_after_the_given_samples(tmp_path, capsy
                  "policy.obs_normalization=false", "--iterations", "1", "--run-dir", str(tmp_path / "bad")]) != 0
     err = capsys.readouterr().err
     assert "policy.actor_obs_normalization_until" in err and "policy.obs_normalization" in err
+
+
+def _actor_weights(payload):
+    return {k: v for k, v in payload["actor_state_dict"].items() if k.startswith("mlp.")}
+
+
+def test_actor_anchor_decay_pulls_the_weights_back_to_their_start(tmp_path):
+    full, none = tmp_path / "full", tmp_path / "none"
+    fixed = ["--set", "ppo.schedule=fixed", "--set", "ppo.learning_rate=1e-3"]
+    assert _train(full, 2, *fixed, "--set", "policy.actor_anchor_decay=1") == 0
+    assert _train(none, 2, *fixed) == 0
+    anchor = load_checkpoint(full / "model_1.pt")["actor_anchor"]
+    moved = _actor_weights(load_checkpoint(none / "model_1.pt"))
+    back = _actor_weights(load_checkpoint(full / "model_1.pt"))
+    assert [torch.equal(w, a) for w, a in zip(back.values(), anchor, strict=True)] == [True] * len(anchor), (
+        "a decay of 1 puts every weight back at its start after each step")
+    assert any(not torch.equal(w, a) for w, a in zip(moved.values(), anchor, strict=True)), "without it they move"
+    assert "actor_anchor" not in load_checkpoint(none / "model_1.pt")
+
+
+def test_actor_anchor_survives_a_resume(tmp_path):
+    run = tmp_path / "run"
+    anchored = ["--set", "policy.actor_anchor_decay=0.1"]
+    assert _train(run, 2, *anchored) == 0
+    first = load_checkpoint(run / "model_1.pt")["actor_anchor"]
+    assert main(["train", "--resume", str(run), "--iterations", "3"]) == 0
+    again = load_checkpoint(run / "model_2.pt")["actor_anchor"]
+    assert all(torch.equal(a, b) for a, b in zip(first, again, strict=True))

@@ -74,6 +74,13 @@ def action_magnitude(s: MdpState) -> torch.Tensor:
     return torch.sum(s.actions * s.actions, dim=-1)
 
 
+def orientation_fine_exp(s: MdpState, width_rad: float) -> torch.Tensor:
+    """Reward the last degrees of attitude: exp(-(dtheta / width)^2) (ours, not in Table 2). Table 2's
+    exp(-4 dtheta) is nearly flat between 8 and 5 degrees (0.57 -> 0.71), where braced time-outs end
+    (exp29); a kernel as wide as the final threshold gives that gap a slope (0.08 -> 0.37 at 5 degrees)."""
+    return torch.exp(-torch.square(s.attitude_error / width_rad))
+
+
 TERMS = (
     "lin_vel_exp",
     "ang_vel_exp",
@@ -88,7 +95,7 @@ TERMS = (
 )
 """Table 2 rows in table order; each name is both the function here and its RewardCfg scale."""
 
-EXTRA_TERMS = ("limb_wall_contact", "action_magnitude")
+EXTRA_TERMS = ("limb_wall_contact", "action_magnitude", "orientation_fine_exp")
 """Our optional terms (scale 0 in the paper preset)."""
 
 ALL_TERMS = TERMS + EXTRA_TERMS

@@ -50,6 +50,12 @@ class PolicyCfg:
     """Ours. > 0: the actor's normalizer stops updating after this many samples (rsl_rl's `until`); 0: it
     never stops. Its running statistics move with the curriculum's state distribution, and every move changes
     the policy's output without a gradient step; a frozen actor normalizer rules that out (exp32)."""
+    actor_anchor_decay: float = bounded(0.0, 0.0, 1.0)
+    """Ours. > 0: after every optimizer step the actor's weights move this fraction of the way back to their
+    initial values, theta <- theta - d (theta - theta_0) (decoupled weight decay toward the start, as AdamW
+    decays toward 0). With `actor_output_gain=0` the start is the brace. A push that Adam follows step after
+    step still moves the policy (up to ~1 / d steps' worth), but a random walk stays within ~sqrt(1 / d)
+    steps of the start: exp24-exp33 drifted off the brace however the reward was changed."""
 
     def check(self, prefix: str) -> None:
         if self.std_lin_vel_ratio > 0.0 and self.final_std == 0.0:
@@ -162,6 +168,9 @@ ADDED_KEYS = (
     "policy.actor_output_gain",
     "policy.actor_obs_normalization_until",
     "env.rewards.action_magnitude",
+    "env.rewards.orientation_fine_exp",
+    "env.rewards.orientation_fine_width_deg",
+    "policy.actor_anchor_decay",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 

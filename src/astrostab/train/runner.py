@@ -71,9 +71,19 @@ class Runner(OnPolicyRunner):
                 out = self.alg.actor.mlp[-1]
                 out.weight.mul_(gain)
                 out.bias.mul_(gain)
+        self._anchor: list[torch.Tensor] = []
+        if cfg.policy.actor_anchor_decay > 0.0:
+            self._anchor = [p.detach().clone() for p in self.alg.actor.mlp.parameters()]
+            self.alg.optimizer.register_step_post_hook(self._decay_to_anchor)
         if cfg.ppo.autocast == "bf16":
             for model in (self.alg.actor, self.alg.critic):
                 _bf16_matmuls(model.mlp, self.device)
+
+    @torch.no_grad()
+    def _decay_to_anchor(self, *_) -> None:
+        """policy.actor_anchor_decay: theta <- theta - d (theta - theta_0), after each optimizer step."""
+        for p, start in zip(self.alg.actor.mlp.parameters(), self._anchor, strict=True):
+            p.lerp_(start, self.train_cfg.policy.actor_anchor_decay)
 
     def save(self, path: str, infos: dict | None = None) -> None:
         payload = self.alg.save()
@@ -82,6 +92,8 @@ class Runner(OnPolicyRunner):
         payload["infos"] = infos or {}
         payload["env_state"] = self.env.state_dict()
         payload["config"] = to_dict(self.train_cfg)  # a checkpoint is self-contained (eval, export, ship)
+        if self._anchor:  # the start the actor decays toward; a resumed run must keep it, not its own init
+            payload["actor_anchor"] = [a.clone() for a in self._anchor]
         payload["rng"] = {
             "torch": torch.get_rng_state(),
             "numpy": np.random.get_state()[1].tolist(),
@@ -103,6 +115,9 @@ class Runner(OnPolicyRunner):
             # ppo.learning_rate=...` must win (the adaptive rate is schedule state and stays restored)
             self.set_learning_rate(self.train_cfg.ppo.learning_rate)
         self.current_learning_iteration = int(payload["iter"])
+        if self._anchor and "actor_anchor" in payload:  # absent: the run had no anchor, so its start is ours
+            for a, saved in zip(self._anchor, payload["actor_anchor"], strict=True):
+                a.copy_(saved)
         self.env.load_state_dict(payload["env_state"])
         torch.set_rng_state(payload["rng"]["torch"])
         return payload.get("infos", {})
