@@ -54,11 +54,15 @@ def main() -> None:
     reason = torch.full((n,), -1)
     end_s = torch.zeros(n)
     speed, turn, att = (torch.zeros(TAIL, n) for _ in range(3))
+    ret, disc = torch.zeros(n), torch.zeros(n)  # the first episode's training reward, summed and discounted
+    gamma = cfg.ppo.gamma
     for t in range(env.max_episode_length):
         a = torch.zeros(n, env.num_actions) if args.zero else deterministic_actions(actor, obs)
         if args.noise > 0:
             a = a + args.noise * torch.randn(a.shape, generator=gen)
-        obs, _, dones, _ = env.step(a)
+        obs, rew, dones, _ = env.step(a)
+        ret += rew * ~ended
+        disc += gamma**t * rew * ~ended
         row = t % TAIL
         speed[row], turn[row], att[row] = s.lin_speed, s.ang_speed, s.attitude_error
         new = dones & ~ended
@@ -73,6 +77,8 @@ def main() -> None:
     for r in REASONS:
         if names.count(r):
             print(f"  {r}: {names.count(r)}/{n}")
+    print(f"  return of the episode: {ret.mean():.1f} +- {ret.std() / n**0.5:.1f} (discounted by gamma {gamma}: "
+          f"{disc.mean():.1f} +- {disc.std() / n**0.5:.1f})")
     outs = torch.tensor([r == "time_out" for r in names])
     if bool(outs.any()):
         v, w, th = speed[:, outs], turn[:, outs], att[:, outs]

@@ -244,7 +244,8 @@ def test_ship_card_names_every_commit_and_the_episodes_evaluated(tmp_path, check
     assert "7 deterministic runs per seed" in text and "| 42 | 43% (3/7) | 14% |" in text
 
 
-def test_shipped_policy_loads_with_a_complete_config():
+@pytest.mark.parametrize("name", ["demo", "policies/stabilize_cpu_start.pt"])
+def test_shipped_policy_loads_with_a_complete_config(name):
     """`make demo` loads it: a key added to the config since it was shipped must be filled in the file,
     not warned about on every demo (the weights stay as shipped)."""
     import warnings
@@ -253,7 +254,7 @@ def test_shipped_policy_loads_with_a_complete_config():
     from astrostab.eval.policy import load_policy
     from astrostab.robot import ASSETS
 
-    path = ASSETS / SHIPPED_POLICY
+    path = ASSETS / (SHIPPED_POLICY if name == "demo" else name)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _, _, payload = load_policy(path)
@@ -322,3 +323,12 @@ def test_actor_anchor_survives_a_resume(tmp_path):
     assert main(["train", "--resume", str(run), "--iterations", "3"]) == 0
     again = load_checkpoint(run / "model_2.pt")["actor_anchor"]
     assert all(torch.equal(a, b) for a, b in zip(first, again, strict=True))
+
+
+def test_cpu_start_preset_trains(tmp_path):
+    run = tmp_path / "run"
+    assert main(["train", "--preset", "cpu-start", "--seed", "3", "--iterations", "1", "--run-dir", str(run),
+                 *TINY]) == 0
+    payload = load_checkpoint(run / "model_0.pt")
+    assert payload["config"]["env"]["target_attitude"] == "start" and "actor_anchor" in payload
+    assert payload["env_state"]["curriculum"]["level"] >= 9, "the preset's curriculum starts at level 9"

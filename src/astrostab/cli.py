@@ -273,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--action-std", type=float, default=0.3, help="random rollout only")
     p.set_defaults(fn=_cmd_demo)
     p = sub.add_parser("train", help="train a policy with rsl_rl PPO")
-    p.add_argument("--preset", choices=["cpu", "paper"], default="cpu")
+    p.add_argument("--preset", choices=["cpu", "paper", "cpu-start"], default="cpu")
     p.add_argument("--num-envs", type=int, default=None)
     p.add_argument("--iterations", type=int, default=None, help="total iterations of the run")
     p.add_argument("--seed", type=int, default=None)

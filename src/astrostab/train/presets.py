@@ -151,7 +151,27 @@ def cpu() -> TrainCfg:
     return cfg
 
 
-PRESETS = {"paper": paper, "cpu": cpu}
+def cpu_start() -> TrainCfg:
+    """exp35, the first run to reach the final level: the cpu preset under `env.target_attitude=start`, started
+    at the brace and at level 9, gated on a success cohort, with the actor anchored to its start.
+
+    Ours throughout (docs/paper-map.md, docs/experiments.md exp13-exp35); under the `start` reading the
+    open-loop brace alone is the paper's Table 3 (P5), so this preset learns to keep it, not yet to beat it.
+    """
+    cfg = cpu()
+    e, p = cfg.env, cfg.policy
+    cfg.ppo.schedule, cfg.ppo.learning_rate = "fixed", 1e-4
+    cfg.runner.num_steps_per_env = 240
+    e.target_attitude = "start"
+    e.actions.residual_center, e.actions.target_filter = "brace", 0.95
+    e.rewards.limb_wall_contact, e.rewards.orientation_fine_exp = 0.5, 4.0
+    e.curriculum.reward_gate, e.curriculum.min_success_rate, e.curriculum.start_level = False, 0.5, 9
+    p.final_std, p.std_lin_vel_ratio, p.std_cap_scales_lr = 0.2, 5.0, True
+    p.actor_output_gain, p.actor_anchor_decay = 0.0, 0.01
+    return cfg
+
+
+PRESETS = {"paper": paper, "cpu": cpu, "cpu-start": cpu_start}
 
 ADDED_KEYS = (
     "env.rewards.limb_wall_contact",
