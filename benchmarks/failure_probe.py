@@ -46,7 +46,7 @@ def main() -> None:
     env.curriculum.pin(args.level)
     obs, _ = env.reset()
     p, s = env.curriculum.params, env.state
-    upright = torch.tensor([1.0, 0.0, 0.0, 0.0]).expand(n, 4)
+    upright = torch.tensor(cfg.env.target_quat).expand(n, 4)  # the fixed target: capsule-aligned
     start = {"tilt from upright (deg)": torch.rad2deg(quat_angle_diff(s.base_quat, upright)),
              "speed (m/s)": s.lin_speed.clone(), "turn rate (rad/s)": s.ang_speed.clone()}
     gen = torch.Generator().manual_seed(args.seed)

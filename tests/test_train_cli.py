@@ -320,7 +320,8 @@ def test_actor_anchor_survives_a_resume(tmp_path):
     anchored = ["--set", "policy.actor_anchor_decay=0.1"]
     assert _train(run, 2, *anchored) == 0
     first = load_checkpoint(run / "model_1.pt")["actor_anchor"]
-    assert main(["train", "--resume", str(run), "--iterations", "3"]) == 0
+    # another seed rebuilds another initial actor: the anchor must come from the checkpoint, not from the init
+    assert main(["train", "--resume", str(run), "--iterations", "3", "--seed", "4"]) == 0
     again = load_checkpoint(run / "model_2.pt")["actor_anchor"]
     assert all(torch.equal(a, b) for a, b in zip(first, again, strict=True))
 

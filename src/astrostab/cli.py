@@ -7,6 +7,7 @@ import sys
 
 from astrostab.config import ConfigError
 from astrostab.train.checkpoint import CheckpointError
+from astrostab.train.presets import PRESETS
 
 
 def _cmd_model(args: argparse.Namespace) -> int:
@@ -87,7 +88,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from astrostab.config import apply_overrides, from_dict
-    from astrostab.train.presets import ADDED_KEYS, PRESETS, TrainCfg
+    from astrostab.train.presets import ADDED_KEYS, TrainCfg
     from astrostab.train.runner import train
 
     if args.resume:
@@ -273,7 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--action-std", type=float, default=0.3, help="random rollout only")
     p.set_defaults(fn=_cmd_demo)
     p = sub.add_parser("train", help="train a policy with rsl_rl PPO")
-    p.add_argument("--preset", choices=["cpu", "paper", "cpu-start"], default="cpu")
+    p.add_argument("--preset", choices=list(PRESETS), default="cpu")
     p.add_argument("--num-envs", type=int, default=None)
     p.add_argument("--iterations", type=int, default=None, help="total iterations of the run")
     p.add_argument("--seed", type=int, default=None)

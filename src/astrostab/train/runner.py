@@ -93,7 +93,7 @@ class Runner(OnPolicyRunner):
         payload["env_state"] = self.env.state_dict()
         payload["config"] = to_dict(self.train_cfg)  # a checkpoint is self-contained (eval, export, ship)
         if self._anchor:  # the start the actor decays toward; a resumed run must keep it, not its own init
-            payload["actor_anchor"] = [a.clone() for a in self._anchor]
+            payload["actor_anchor"] = self._anchor
         payload["rng"] = {
             "torch": torch.get_rng_state(),
             "numpy": np.random.get_state()[1].tolist(),
