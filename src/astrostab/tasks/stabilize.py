@@ -66,8 +66,9 @@ class RewardCfg:
     """Ours, off in both presets (<= 0): scale of ||a_t||^2, a prior toward the action map's centre (the brace
     with `actions.residual_center=brace`); exp33."""
     orientation_fine_exp: float = bounded(0.0, 0.0)
-    """Ours, off in the paper and cpu presets, 4 in cpu-start (>= 0): scale of exp(-(dtheta / orientation_fine_width_deg)^2), a dense attitude
-    reward with a slope near the final threshold, where Table 2's kernel is nearly flat; exp34."""
+    """Ours, off in the paper and cpu presets, 4 in cpu-start (>= 0): scale of
+    exp(-(dtheta / orientation_fine_width_deg)^2), a dense attitude reward with a slope near the final
+    threshold, where Table 2's kernel is nearly flat; exp34."""
     orientation_fine_width_deg: float = bounded(5.0, 0.0, 90.0, open_lo=True)
     """Width of `orientation_fine_exp` (ours): Table 6's final attitude threshold."""
     lin_vel_rate: float = bounded(4.0, 0.0)
