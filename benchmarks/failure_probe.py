@@ -9,6 +9,7 @@ they came. `--noise` adds white Gaussian noise of that std to the actions, as tr
 
     python benchmarks/failure_probe.py --checkpoint src/astrostab/assets/policies/stabilize_cpu.pt --level 9
     python benchmarks/failure_probe.py --checkpoint CKPT --level 21 --zero
+    python benchmarks/failure_probe.py --checkpoint CKPT --level 21 --zero --set env.actions.target_filter=0.9
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import math
 
 import torch
 
+from astrostab.config import apply_overrides
 from astrostab.env import StabilizeEnv
 from astrostab.env.math import quat_angle_diff
 from astrostab.env.terminations import REASONS
@@ -38,9 +40,12 @@ def main() -> None:
     ap.add_argument("--envs", type=int, default=64)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--by-start", action="store_true", help="outcome by start tilt, speed and turn rate")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a field of the checkpoint's config, e.g. env.actions.target_filter=0.9")
     args = ap.parse_args()
     torch.set_num_threads(1)
     actor, cfg, _ = load_policy(args.checkpoint)
+    cfg = apply_overrides(cfg, args.set)
     n = args.envs
     env = StabilizeEnv(cfg.env, num_envs=n, seed=args.seed)
     env.curriculum.pin(args.level)

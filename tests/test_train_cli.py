@@ -333,3 +333,44 @@ def test_cpu_start_preset_trains(tmp_path):
     payload = load_checkpoint(run / "model_0.pt")
     assert payload["config"]["env"]["target_attitude"] == "start" and "actor_anchor" in payload
     assert payload["env_state"]["curriculum"]["level"] >= 9, "the preset's curriculum starts at level 9"
+
+
+def test_critic_learning_rate_gets_its_own_group_and_survives_resumes(tmp_path, capsys):
+    run = tmp_path / "run"
+    fixed = ["--set", "ppo.schedule=fixed", "--set", "ppo.learning_rate=1e-4"]
+    assert _train(run, 1, *fixed) == 0  # one group, as rsl_rl builds it
+    assert len(load_checkpoint(run / "model_0.pt")["optimizer_state_dict"]["param_groups"]) == 1
+    # switched on at a resume: the saved moments are split into actor and critic groups
+    assert main(["train", "--resume", str(run), "--iterations", "2", "--set", "ppo.critic_learning_rate=3e-3"]) == 0
+    groups = load_checkpoint(run / "model_1.pt")["optimizer_state_dict"]["param_groups"]
+    assert [g["lr"] for g in groups] == [1e-4, 3e-3]
+    n_actor = len(_actor_weights(load_checkpoint(run / "model_1.pt")))
+    assert len(groups[0]["params"]) >= n_actor and len(groups[1]["params"]) > 0
+    # and off again: merged back into one group at the actor's rate
+    assert main(["train", "--resume", str(run), "--iterations", "3", "--set", "ppo.critic_learning_rate=0"]) == 0
+    groups = load_checkpoint(run / "model_2.pt")["optimizer_state_dict"]["param_groups"]
+    assert [g["lr"] for g in groups] == [1e-4]
+    # the adaptive schedule writes one rate into every group: a config error naming both keys
+    assert _train(tmp_path / "bad", 1, "--set", "ppo.critic_learning_rate=1e-3") != 0
+    err = capsys.readouterr().err
+    assert "ppo.critic_learning_rate" in err and "ppo.schedule" in err
+
+
+def test_critic_learning_rate_moves_the_critic_faster(tmp_path):
+    fixed = ["--set", "ppo.schedule=fixed", "--set", "ppo.learning_rate=1e-6"]
+    slow, fast = tmp_path / "slow", tmp_path / "fast"
+    assert _train(slow, 1, *fixed) == 0
+    assert _train(fast, 1, *fixed, "--set", "ppo.critic_learning_rate=1e-2") == 0
+
+    def critic(run):
+        return {k: v for k, v in load_checkpoint(run / "model_0.pt")["critic_state_dict"].items()
+                if k.startswith("mlp.")}
+
+    def actor(run):
+        return _actor_weights(load_checkpoint(run / "model_0.pt"))
+
+    a_slow, a_fast = actor(slow), actor(fast)
+    assert all(torch.allclose(a_slow[k], a_fast[k]) for k in a_slow), "the actor's rate is unchanged"
+    c_slow, c_fast = critic(slow), critic(fast)
+    moved = sum((c_fast[k] - c_slow[k]).abs().sum() for k in c_slow)
+    assert moved > 1.0, "the critic moved much further at 1e-2 than at 1e-6"

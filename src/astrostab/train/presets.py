@@ -87,7 +87,17 @@ class PPOCfg:
     lam: float = bounded(0.9, 0.0, 1.0)
     entropy_coef: float = bounded(0.001, 0.0)
     value_loss_coef: float = bounded(1.0, 0.0)
+    use_clipped_value_loss: bool = True
+    """rsl_rl's default; the paper does not say. True: each update may move a sample's value by at most
+    `clip_param` (0.2) from the rollout's, which with returns of tens (the +130 success) leaves the critic
+    far below them for hundreds of iterations (`benchmarks/critic_probe.py`: mean V 1-10 against a mean
+    return of 29 at level 21 in exp35/exp37). False: the plain squared error."""
     learning_rate: float = bounded(1e-6, 0.0, 1.0, open_lo=True)
+    critic_learning_rate: float = bounded(0.0, 0.0, 1.0)
+    """Ours. > 0: the critic steps in its own optimizer group at this fixed rate, and only the actor's group
+    follows `learning_rate` and its scaling (`policy.std_cap_scales_lr`, which exists for the actor's KL per
+    step and also slowed the critic to ~1.9e-5 in exp35-exp37). 0: one group for both, as rsl_rl builds it.
+    Needs `schedule=fixed` (the adaptive schedule writes one rate into every group)."""
     schedule: Literal["adaptive", "fixed"] = "adaptive"
     desired_kl: float = bounded(0.01, 0.0, open_lo=True)
     max_grad_norm: float = bounded(1.0, 0.0, open_lo=True)
@@ -130,6 +140,11 @@ class TrainCfg:
         if self.policy.std_cap_scales_lr and self.ppo.schedule != "fixed":
             raise ConfigError(
                 "config key 'policy.std_cap_scales_lr' is true, which scales a fixed learning rate, "
+                f"so 'ppo.schedule' must be 'fixed' (got '{self.ppo.schedule}')"
+            )
+        if self.ppo.critic_learning_rate > 0.0 and self.ppo.schedule != "fixed":
+            raise ConfigError(
+                "config key 'ppo.critic_learning_rate' is > 0, a fixed rate for the critic, "
                 f"so 'ppo.schedule' must be 'fixed' (got '{self.ppo.schedule}')"
             )
 
@@ -191,6 +206,8 @@ ADDED_KEYS = (
     "env.rewards.orientation_fine_exp",
     "env.rewards.orientation_fine_width_deg",
     "policy.actor_anchor_decay",
+    "ppo.critic_learning_rate",
+    "ppo.use_clipped_value_loss",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 
@@ -239,7 +256,7 @@ def rsl_rl_dict(cfg: TrainCfg) -> dict[str, Any]:
             }
         return out
 
-    ours = ("autocast",)  # applied by astrostab.train.runner.Runner, unknown to rsl_rl
+    ours = ("autocast", "critic_learning_rate")  # applied by astrostab.train.runner.Runner, unknown to rsl_rl
     algorithm = {"class_name": "rsl_rl.algorithms:PPO", **{k: v for k, v in to_dict(a).items() if k not in ours}}
     return {
         "num_steps_per_env": cfg.runner.num_steps_per_env,

@@ -71,6 +71,13 @@ class Runner(OnPolicyRunner):
                 out = self.alg.actor.mlp[-1]
                 out.weight.mul_(gain)
                 out.bias.mul_(gain)
+        if cfg.ppo.critic_learning_rate > 0.0:  # two groups: actor (scheduled rate), critic (its own)
+            opt = self.alg.optimizer
+            self.alg.optimizer = type(opt)(
+                [{"params": list(self.alg.actor.parameters())},
+                 {"params": list(self.alg.critic.parameters()), "lr": cfg.ppo.critic_learning_rate}],
+                lr=opt.param_groups[0]["lr"],
+            )
         self._anchor: list[torch.Tensor] = []
         if cfg.policy.actor_anchor_decay > 0.0:
             self._anchor = [p.detach().clone() for p in self.alg.actor.mlp.parameters()]
@@ -102,13 +109,18 @@ class Runner(OnPolicyRunner):
         save_checkpoint(payload, path)
 
     def set_learning_rate(self, lr: float) -> None:
-        """Set the rate rsl_rl logs and the one its optimizer steps with."""
+        """Set the rate rsl_rl logs and the one its optimizer steps the actor (and the critic, unless
+        `ppo.critic_learning_rate` gives it its own group) with."""
         self.alg.learning_rate = lr
-        for group in self.alg.optimizer.param_groups:
+        groups = self.alg.optimizer.param_groups
+        for group in groups:
             group["lr"] = lr
+        if len(groups) == 2:
+            groups[1]["lr"] = self.train_cfg.ppo.critic_learning_rate
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location=None) -> dict:
         payload = load_checkpoint(path)
+        payload["optimizer_state_dict"] = _regrouped(payload["optimizer_state_dict"], self.alg.optimizer)
         self.alg.load(payload, load_cfg, strict)
         if self.train_cfg.ppo.schedule == "fixed":
             # rsl_rl restores the saved optimizer's lr; a fixed rate is config, so `--resume --set
@@ -121,6 +133,23 @@ class Runner(OnPolicyRunner):
         self.env.load_state_dict(payload["env_state"])
         torch.set_rng_state(payload["rng"]["torch"])
         return payload.get("infos", {})
+
+
+def _regrouped(saved: dict, optimizer: torch.optim.Optimizer) -> dict:
+    """`saved` optimizer state laid out in `optimizer`'s parameter groups, so that a run resumes with
+    `ppo.critic_learning_rate` switched on or off. Both layouts list the actor's parameters, then the
+    critic's, so the per-parameter moments carry over; the rates are reset by `set_learning_rate`."""
+    sizes = [len(g["params"]) for g in optimizer.param_groups]
+    if [len(g["params"]) for g in saved["param_groups"]] == sizes:
+        return saved
+    ids = [i for g in saved["param_groups"] for i in g["params"]]
+    if len(ids) != sum(sizes):
+        raise ValueError(f"checkpoint optimizer holds {len(ids)} parameters, the model has {sum(sizes)}")
+    groups, start = [], 0
+    for n, current in zip(sizes, optimizer.state_dict()["param_groups"], strict=True):
+        groups.append({**current, "params": ids[start : start + n]})
+        start += n
+    return {"state": saved["state"], "param_groups": groups}
 
 
 def _last_row(path: Path) -> dict | None:
