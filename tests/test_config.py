@@ -311,16 +311,17 @@ def test_only_keys_added_later_may_be_missing_from_a_saved_config():
         from_dict(TrainCfg, old, filled=[], fillable=ADDED_KEYS)
 
 
-def test_cpu_start_preset_is_exp35s_command():
-    """The preset is the run that reached the final level (docs/experiments.md exp35): cpu + these overrides."""
+def test_cpu_start_preset_is_exp40s_command():
+    """The preset is the run of the shipped start policy (docs/experiments.md exp40): cpu + these overrides."""
     from astrostab.train.presets import PRESETS, cpu
 
-    exp35 = ["ppo.schedule=fixed", "ppo.learning_rate=1e-4", "env.rewards.limb_wall_contact=0.5",
+    exp40 = ["ppo.schedule=fixed", "env.rewards.limb_wall_contact=0.5",
              "env.actions.residual_center=brace", "env.actions.target_filter=0.95", "env.curriculum.reward_gate=false",
              "env.curriculum.min_success_rate=0.5", "policy.final_std=0.2", "policy.std_lin_vel_ratio=5",
              "env.target_attitude=start", "policy.std_cap_scales_lr=true", "policy.actor_output_gain=0",
              "env.curriculum.start_level=9", "runner.num_steps_per_env=240", "env.rewards.orientation_fine_exp=4",
-             "policy.actor_anchor_decay=0.01"]
+             "ppo.lam=1.0", "ppo.use_clipped_value_loss=false", "ppo.critic_learning_rate=1e-3",
+             "ppo.learning_rate=3e-4"]
     preset = PRESETS["cpu-start"]()
-    assert to_dict(validate(preset)) == to_dict(apply_overrides(cpu(), exp35))
+    assert to_dict(validate(preset)) == to_dict(apply_overrides(cpu(), exp40))
     assert to_dict(preset) != to_dict(cpu())

@@ -331,7 +331,9 @@ def test_cpu_start_preset_trains(tmp_path):
     assert main(["train", "--preset", "cpu-start", "--seed", "3", "--iterations", "1", "--run-dir", str(run),
                  *TINY]) == 0
     payload = load_checkpoint(run / "model_0.pt")
-    assert payload["config"]["env"]["target_attitude"] == "start" and "actor_anchor" in payload
+    assert payload["config"]["env"]["target_attitude"] == "start"
+    groups = payload["optimizer_state_dict"]["param_groups"]
+    assert [g["lr"] for g in groups][1] == 1e-3, "the critic steps in its own group at 1e-3"
     assert payload["env_state"]["curriculum"]["level"] >= 9, "the preset's curriculum starts at level 9"
 
 

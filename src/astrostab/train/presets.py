@@ -167,22 +167,24 @@ def cpu() -> TrainCfg:
 
 
 def cpu_start() -> TrainCfg:
-    """exp35, the first run to reach the final level: the cpu preset under `env.target_attitude=start`, started
-    at the brace and at level 9, gated on a success cohort, with the actor anchored to its start.
+    """exp40, the first run at >= 62 % on every eval seed at the final level: the cpu preset under
+    `env.target_attitude=start`, started at the brace and at level 9, gated on a success cohort, with GAE's
+    lambda at 1 and a critic that fits (unclipped value loss, its own rate 1e-3).
 
-    Ours throughout (docs/paper-map.md, docs/experiments.md exp13-exp35); under the `start` reading the
-    open-loop brace alone is the paper's Table 3 (P5), so this preset learns to keep it, not yet to beat it.
+    Ours throughout (docs/paper-map.md, docs/experiments.md exp13-exp40); under the `start` reading the
+    open-loop brace alone is the paper's Table 3 (P5), and this preset ends level with it or just above it.
     """
     cfg = cpu()
-    e, p = cfg.env, cfg.policy
-    cfg.ppo.schedule, cfg.ppo.learning_rate = "fixed", 1e-4
+    e, p, a = cfg.env, cfg.policy, cfg.ppo
+    a.schedule, a.learning_rate, a.lam = "fixed", 3e-4, 1.0
+    a.use_clipped_value_loss, a.critic_learning_rate = False, 1e-3
     cfg.runner.num_steps_per_env = 240
     e.target_attitude = "start"
     e.actions.residual_center, e.actions.target_filter = "brace", 0.95
     e.rewards.limb_wall_contact, e.rewards.orientation_fine_exp = 0.5, 4.0
     e.curriculum.reward_gate, e.curriculum.min_success_rate, e.curriculum.start_level = False, 0.5, 9
     p.final_std, p.std_lin_vel_ratio, p.std_cap_scales_lr = 0.2, 5.0, True
-    p.actor_output_gain, p.actor_anchor_decay = 0.0, 0.01
+    p.actor_output_gain = 0.0
     return cfg
 
 
