@@ -376,3 +376,19 @@ def test_critic_learning_rate_moves_the_critic_faster(tmp_path):
     c_slow, c_fast = critic(slow), critic(fast)
     moved = sum((c_fast[k] - c_slow[k]).abs().sum() for k in c_slow)
     assert moved > 1.0, "the critic moved much further at 1e-2 than at 1e-6"
+
+
+def test_critic_probe_reads_a_training_checkpoint(tmp_path, monkeypatch, capsys):
+    """benchmarks/critic_probe.py (P8) runs on a training checkpoint and prints V against the return."""
+    import runpy
+    import sys
+    from pathlib import Path
+
+    run = tmp_path / "run"
+    assert _train(run, 1) == 0
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "critic_probe.py"
+    monkeypatch.setattr(sys, "argv", ["critic_probe.py", "--checkpoint", str(run / "model_0.pt"), "--level", "1",
+                                      "--envs", "2"])
+    runpy.run_path(str(script), run_name="__main__")
+    out = capsys.readouterr().out
+    assert "explained variance" in out and "mean V" in out
