@@ -15,12 +15,10 @@ from __future__ import annotations
 import argparse
 
 import torch
-from rsl_rl.models import MLPModel
 
 from astrostab.env import StabilizeEnv
-from astrostab.eval.policy import deterministic_actions, dummy_obs, load_policy
+from astrostab.eval.policy import build_critic, deterministic_actions, load_policy
 from astrostab.train.checkpoint import load_checkpoint
-from astrostab.train.presets import rsl_rl_dict
 
 
 @torch.inference_mode()
@@ -34,9 +32,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     actor, cfg, _ = load_policy(args.checkpoint)
-    d = rsl_rl_dict(cfg)["critic"]
-    critic = MLPModel(dummy_obs(cfg), {"actor": ["actor"], "critic": ["critic"]}, "critic", 1,
-                      **{k: v for k, v in d.items() if k != "class_name"})
+    critic = build_critic(cfg)
     critic.load_state_dict(load_checkpoint(args.checkpoint)["critic_state_dict"])
     critic.eval()
     n, gamma = args.envs, cfg.ppo.gamma

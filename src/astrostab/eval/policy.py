@@ -30,9 +30,17 @@ def dummy_obs(cfg: TrainCfg, batch: int = 1) -> TensorDict:
 
 def build_actor(cfg: TrainCfg) -> MLPModel:
     """The actor network of `cfg`, exactly as rsl_rl builds it for training."""
-    d = rsl_rl_dict(cfg)["actor"]
-    kwargs = {k: v for k, v in d.items() if k != "class_name"}
-    return MLPModel(dummy_obs(cfg), {"actor": ["actor"], "critic": ["critic"]}, "actor", NUM_JOINTS, **kwargs)
+    return _build(cfg, "actor", NUM_JOINTS)
+
+
+def build_critic(cfg: TrainCfg) -> MLPModel:
+    """The critic network of `cfg`, exactly as rsl_rl builds it for training (diagnostics read it)."""
+    return _build(cfg, "critic", 1)
+
+
+def _build(cfg: TrainCfg, group: str, outputs: int) -> MLPModel:
+    kwargs = {k: v for k, v in rsl_rl_dict(cfg)[group].items() if k != "class_name"}
+    return MLPModel(dummy_obs(cfg), {"actor": ["actor"], "critic": ["critic"]}, group, outputs, **kwargs)
 
 
 def load_policy(path: str | Path) -> tuple[MLPModel, TrainCfg, dict]:

@@ -18,7 +18,14 @@ from rsl_rl.runners import OnPolicyRunner
 
 from astrostab.config import to_dict, validate
 from astrostab.env import StabilizeEnv
-from astrostab.train.checkpoint import LATEST, latest_checkpoint, load_checkpoint, remove_stale_temps, save_checkpoint
+from astrostab.train.checkpoint import (
+    LATEST,
+    CheckpointError,
+    latest_checkpoint,
+    load_checkpoint,
+    remove_stale_temps,
+    save_checkpoint,
+)
 from astrostab.train.presets import TrainCfg, rsl_rl_dict, scheduled_learning_rate, scheduled_std
 
 
@@ -112,15 +119,13 @@ class Runner(OnPolicyRunner):
         """Set the rate rsl_rl logs and the one its optimizer steps the actor (and the critic, unless
         `ppo.critic_learning_rate` gives it its own group) with."""
         self.alg.learning_rate = lr
-        groups = self.alg.optimizer.param_groups
-        for group in groups:
-            group["lr"] = lr
-        if len(groups) == 2:
-            groups[1]["lr"] = self.train_cfg.ppo.critic_learning_rate
+        critic = self.train_cfg.ppo.critic_learning_rate or lr
+        for group, rate in zip(self.alg.optimizer.param_groups, (lr, critic), strict=False):  # 1 or 2 groups
+            group["lr"] = rate
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location=None) -> dict:
         payload = load_checkpoint(path)
-        payload["optimizer_state_dict"] = _regrouped(payload["optimizer_state_dict"], self.alg.optimizer)
+        payload["optimizer_state_dict"] = _regrouped(payload["optimizer_state_dict"], self.alg.optimizer, path)
         self.alg.load(payload, load_cfg, strict)
         if self.train_cfg.ppo.schedule == "fixed":
             # rsl_rl restores the saved optimizer's lr; a fixed rate is config, so `--resume --set
@@ -135,7 +140,7 @@ class Runner(OnPolicyRunner):
         return payload.get("infos", {})
 
 
-def _regrouped(saved: dict, optimizer: torch.optim.Optimizer) -> dict:
+def _regrouped(saved: dict, optimizer: torch.optim.Optimizer, path: str) -> dict:
     """`saved` optimizer state laid out in `optimizer`'s parameter groups, so that a run resumes with
     `ppo.critic_learning_rate` switched on or off. Both layouts list the actor's parameters, then the
     critic's, so the per-parameter moments carry over; the rates are reset by `set_learning_rate`."""
@@ -144,7 +149,7 @@ def _regrouped(saved: dict, optimizer: torch.optim.Optimizer) -> dict:
         return saved
     ids = [i for g in saved["param_groups"] for i in g["params"]]
     if len(ids) != sum(sizes):
-        raise ValueError(f"checkpoint optimizer holds {len(ids)} parameters, the model has {sum(sizes)}")
+        raise CheckpointError(f"checkpoint {path}: its optimizer holds {len(ids)} parameters, the model {sum(sizes)}")
     groups, start = [], 0
     for n, current in zip(sizes, optimizer.state_dict()["param_groups"], strict=True):
         groups.append({**current, "params": ids[start : start + n]})
