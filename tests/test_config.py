@@ -312,7 +312,7 @@ def test_only_keys_added_later_may_be_missing_from_a_saved_config():
 
 
 def test_cpu_start_preset_is_exp40s_command():
-    """The preset is the run of the shipped start policy (docs/experiments.md exp40): cpu + these overrides."""
+    """The preset is exp40's command (exp41, the shipped start policy, is it with --seed 603): cpu + these overrides."""
     from astrostab.train.presets import PRESETS, cpu
 
     exp40 = ["ppo.schedule=fixed", "env.rewards.limb_wall_contact=0.5",

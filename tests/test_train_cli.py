@@ -134,23 +134,49 @@ def test_bf16_matmuls_round_the_mlp_and_hand_back_fp32():
     _bf16_matmuls(mlp, "cpu")
     out = mlp(x)
     assert out.dtype == torch.float32 and all(p.dtype == torch.float32 for p in mlp.parameters())
-    err = float((out - ref).abs().max())
+    err = float((out - ref).abs().max().detach())
     assert 0.0 < err < 0.05, f"bf16 rounding should be visible but small, got {err}"
 
 
 def test_bf16_autocast_trains_with_fp32_weights_and_storage(tmp_path):
     import math
+    import warnings
 
     from astrostab.train.checkpoint import load_checkpoint
 
     run = tmp_path / "run"
-    assert _train(run, 2, "--set", "ppo.autocast=bf16") == 0
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="ppo.autocast=bf16 on a CPU without")  # slow, not wrong
+        assert _train(run, 2, "--set", "ppo.autocast=bf16") == 0
     rows = _rows(run)
     assert all(math.isfinite(r["losses"]["surrogate"]) and math.isfinite(r["losses"]["value"]) for r in rows)
     payload = load_checkpoint(run / "model_1.pt")
     assert payload["config"]["ppo"]["autocast"] == "bf16"
     weights = [*payload["actor_state_dict"].values(), *payload["critic_state_dict"].values()]
     assert all(w.dtype in (torch.float32, torch.int64) for w in weights if torch.is_tensor(w))
+
+
+@pytest.mark.parametrize("units", [False, True])
+def test_bf16_autocast_warns_only_on_a_cpu_without_bf16_units(monkeypatch, units):
+    """Without AVX512-BF16/AMX the update ran 14x slower in bf16 (565 against 8,180 samples/s, AMD EPYC)."""
+    import warnings
+
+    from astrostab.env import StabilizeEnv
+    from astrostab.train import runner as runner_mod
+    from astrostab.train.presets import cpu
+
+    monkeypatch.setattr(runner_mod, "cpu_has_bf16_units", lambda: units)
+    cfg = cpu()
+    cfg.runner.num_envs, cfg.ppo.autocast = 4, "bf16"
+    env = StabilizeEnv(cfg.env, num_envs=4, seed=0)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            runner_mod.Runner(env, cfg, log_dir=None)
+    finally:
+        env.close()
+    hits = [w for w in caught if "ppo.autocast=bf16 on a CPU without" in str(w.message)]
+    assert len(hits) == (0 if units else 1)
 
 
 @pytest.fixture(scope="module")

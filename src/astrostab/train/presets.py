@@ -167,12 +167,13 @@ def cpu() -> TrainCfg:
 
 
 def cpu_start() -> TrainCfg:
-    """exp40, the first run at >= 62 % on every eval seed at the final level: the cpu preset under
-    `env.target_attitude=start`, started at the brace and at level 9, gated on a success cohort, with GAE's
-    lambda at 1 and a critic that fits (unclipped value loss, its own rate 1e-3).
+    """exp40 and exp41 (`--seed 603`, the shipped start policy): >= 62 % on every eval seed at the final level.
 
-    Ours throughout (docs/paper-map.md, docs/experiments.md exp13-exp40); under the `start` reading the
-    open-loop brace alone is the paper's Table 3 (P5), and this preset ends level with it or just above it.
+    The cpu preset under `env.target_attitude=start`, started at the brace and at level 9, gated on a success
+    cohort, with GAE's lambda at 1 and a critic that fits (unclipped value loss, its own rate 1e-3).
+
+    Ours throughout (docs/paper-map.md, docs/experiments.md exp13-exp41); under the `start` reading the
+    open-loop brace alone is the paper's Table 3 (P5), and this preset ends level with it or a little above it.
     """
     cfg = cpu()
     e, p, a = cfg.env, cfg.policy, cfg.ppo

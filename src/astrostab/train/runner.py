@@ -10,6 +10,7 @@ import os
 import random
 import subprocess
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,11 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
+
+
+def cpu_has_bf16_units() -> bool:
+    """Whether this CPU multiplies bf16 in hardware (AVX512-BF16 or AMX); without, autocast only slows it down."""
+    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
 
 
 def _bf16_matmuls(mlp: torch.nn.Module, device: str) -> None:
@@ -90,6 +96,12 @@ class Runner(OnPolicyRunner):
             self._anchor = [p.detach().clone() for p in self.alg.actor.mlp.parameters()]
             self.alg.optimizer.register_step_post_hook(self._decay_to_anchor)
         if cfg.ppo.autocast == "bf16":
+            if torch.device(self.device).type == "cpu" and not cpu_has_bf16_units():
+                warnings.warn(
+                    "ppo.autocast=bf16 on a CPU without AVX512-BF16 or AMX units: bf16 matmuls are emulated there "
+                    "and run ~15x slower than fp32 (benchmarks/README.md); use ppo.autocast=off on this machine",
+                    stacklevel=2,
+                )
             for model in (self.alg.actor, self.alg.critic):
                 _bf16_matmuls(model.mlp, self.device)
 
