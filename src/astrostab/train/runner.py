@@ -48,7 +48,9 @@ def seed_everything(seed: int) -> None:
 
 
 def cpu_has_bf16_units() -> bool:
-    """Whether this CPU multiplies bf16 in hardware (AVX512-BF16 or AMX); without, autocast only slows it down."""
+    """Whether this CPU multiplies bf16 in hardware (AVX512-BF16 or AMX); without, autocast only slows it down.
+
+    torch exposes the check only as private `torch.cpu._is_*_supported` helpers (present in the pinned 2.13.0)."""
     return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
 
 
@@ -99,7 +101,7 @@ class Runner(OnPolicyRunner):
             if torch.device(self.device).type == "cpu" and not cpu_has_bf16_units():
                 warnings.warn(
                     "ppo.autocast=bf16 on a CPU without AVX512-BF16 or AMX units: bf16 matmuls are emulated there "
-                    "and run ~15x slower than fp32 (benchmarks/README.md); use ppo.autocast=off on this machine",
+                    "and ran 14-19x slower than fp32 (benchmarks/README.md); use ppo.autocast=off on this machine",
                     stacklevel=2,
                 )
             for model in (self.alg.actor, self.alg.critic):
