@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import torch
 
 from astrostab.env.curriculum import LevelParams
@@ -9,10 +11,21 @@ from astrostab.env.math import quat_from_axis_angle
 from astrostab.tasks.stabilize import RandomizationCfg
 
 
-def _uniform(gen: torch.Generator, shape, lo, hi) -> torch.Tensor:
-    lo = torch.as_tensor(lo, dtype=torch.float64)
-    hi = torch.as_tensor(hi, dtype=torch.float64)
-    return lo + (hi - lo) * torch.rand(shape, generator=gen, dtype=torch.float64)
+def _uniform_(u: torch.Tensor, lo, width) -> torch.Tensor:
+    """u ~ U[0, 1) in place -> lo + width * u: the same float64 operations as lo + (hi - lo) * u, fewer tensor ops."""
+    return u.mul_(width).add_(lo)
+
+
+@functools.lru_cache(maxsize=64)
+def _level_tensors(level: LevelParams) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-level constants of `sample_starts` (float64): tilt limit per Euler axis (rad), -v and 2 v per axis."""
+    limit = torch.deg2rad(torch.tensor(level.euler_range_deg, dtype=torch.float64))
+    lin = torch.tensor(level.lin_vel_range_mps, dtype=torch.float64)
+    return limit, -lin, lin - (-lin)
+
+
+_AXES = torch.eye(3, dtype=torch.float64)
+
 
 def sample_starts(
     gen: torch.Generator,
@@ -28,22 +41,28 @@ def sample_starts(
     Table 4: joints +-0.1 rad around nominal, base x in [-1, 1] m, y and z offsets in [-0.1, 0.05] m,
     angular velocity +-0.05 rad/s per axis (base frame). Table 5: linear velocity per axis (world
     frame) and a tilt about one randomly chosen Euler axis, within the level's ranges.
+
+    Runs on every reset with small k, so it is written for few tensor ops; the random draws (their
+    order, shapes and dtype) define the episode starts of a seed and must not change.
     """
-    qpos = nominal_qpos.to(torch.float64).expand(k, -1).clone()
-    qvel = torch.zeros(k, nominal_qpos.shape[0] - 1, dtype=torch.float64)
-    qpos[:, 0] += _uniform(gen, (k,), *cfg.base_pos_x_m)
-    qpos[:, 1:3] += _uniform(gen, (k, 2), *cfg.base_pos_yz_m)
+    f64 = torch.float64
+    limit, lin_lo, lin_width = _level_tensors(level)
+    qpos = nominal_qpos.to(f64).expand(k, -1).clone()
+    qvel = torch.zeros(k, nominal_qpos.shape[0] - 1, dtype=f64)
+    (x_lo, x_hi), (yz_lo, yz_hi) = cfg.base_pos_x_m, cfg.base_pos_yz_m
+    qpos[:, 0] += _uniform_(torch.rand(k, generator=gen, dtype=f64), x_lo, x_hi - x_lo)
+    qpos[:, 1:3] += _uniform_(torch.rand(k, 2, generator=gen, dtype=f64), yz_lo, yz_hi - yz_lo)
     axis = torch.randint(0, 3, (k,), generator=gen)
-    limit = torch.deg2rad(torch.tensor(level.euler_range_deg, dtype=torch.float64))[axis]
-    angle = _uniform(gen, (k,), -1.0, 1.0) * limit
-    unit = torch.nn.functional.one_hot(axis, 3).to(torch.float64)
-    qpos[:, 3:7] = quat_from_axis_angle(unit, angle)
-    joints = qpos[:, 7:] + _uniform(gen, (k, lower.shape[0]), -cfg.joint_pos_rad, cfg.joint_pos_rad)
-    qpos[:, 7:] = torch.clamp(joints, lower.to(torch.float64), upper.to(torch.float64))
-    lin = torch.tensor(level.lin_vel_range_mps, dtype=torch.float64)
-    qvel[:, 0:3] = _uniform(gen, (k, 3), -lin, lin)
-    qvel[:, 3:6] = _uniform(gen, (k, 3), -cfg.ang_vel_radps, cfg.ang_vel_radps)
+    angle = _uniform_(torch.rand(k, generator=gen, dtype=f64), -1.0, 2.0).mul_(limit[axis])
+    qpos[:, 3:7] = quat_from_axis_angle(_AXES[axis], angle)
+    j = cfg.joint_pos_rad
+    joints = _uniform_(torch.rand(k, lower.shape[0], generator=gen, dtype=f64), -j, j - (-j)).add_(qpos[:, 7:])
+    torch.clamp(joints, lower.to(f64), upper.to(f64), out=qpos[:, 7:])
+    qvel[:, 0:3] = _uniform_(torch.rand(k, 3, generator=gen, dtype=f64), lin_lo, lin_width)
+    w = cfg.ang_vel_radps
+    qvel[:, 3:6] = _uniform_(torch.rand(k, 3, generator=gen, dtype=f64), -w, w - (-w))
     return qpos, qvel, axis
+
 
 def nominal_fallback(qpos: torch.Tensor, nominal_qpos: torch.Tensor) -> torch.Tensor:
     """Same base position and velocity, but upright with joints at nominal: contact-free by construction."""
