@@ -47,7 +47,9 @@ def main(argv: list[str] | None = None) -> int:
         derive(env.state, env.sim.qpos, env.sim.qvel, env.sim.sensordata, env.sensor_index)
         env._terminations(calm)
         env._rewards(calm)
-        env._push_frames()
+        env._frames()
+        env.actor_stack.push(env._actor_frame)
+        env.critic_stack.push(env._critic_frame)
 
     t0 = time.perf_counter()
     for _ in range(20):

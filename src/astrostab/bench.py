@@ -10,6 +10,8 @@ For each number of envs N and each thread count T, measured in one process and a
           an untimed second pass from a bitwise snapshot): identical physics, so env / replay is the
           cost of everything that is not physics.
   env     `StabilizeEnv.step` under random actions: physics + MDP + resets + observations.
+  env_compiled  the same env with `env.compile_mdp=true` (the MDP maths fused by TorchInductor),
+          its own replay beside it; same seed, actions and start states as `env`.
   policy  the actor MLP (presets.cpu()) on an (N, 1320) batch, deterministic, inference mode.
   rollout the storage fill of a PPO iteration: stochastic actor + critic + env step + storage.
   ppo     `alg.compute_returns` + `alg.update()` on a full storage (N x num_steps_per_env samples).
@@ -23,6 +25,7 @@ Peak RSS per env comes from fresh subprocesses (one per N), so nothing of this p
 from __future__ import annotations
 
 import contextlib
+import copy
 import gc
 import importlib
 import io
@@ -44,7 +47,7 @@ from mujoco import rollout
 
 from astrostab.robot import export_xml, load_model
 
-COMPONENTS = ("raw", "env", "policy", "ppo", "train")
+COMPONENTS = ("raw", "env", "env_compiled", "policy", "ppo", "train")
 """Components selectable with --components; `rollout` is measured with `ppo` (it fills the storage)."""
 
 ACTION_STD = 0.3
@@ -341,6 +344,11 @@ def measure_case(
     cfg = train_cfg(num_envs, nthread, steps_per_env, physics, autocast)
     torch.manual_seed(seed)
     env = StabilizeEnv(cfg.env, num_envs=num_envs, seed=seed)
+    env_c = None
+    if "env_compiled" in components:
+        cfg_c = copy.deepcopy(cfg.env)
+        cfg_c.compile_mdp = True
+        env_c = StabilizeEnv(cfg_c, num_envs=num_envs, seed=seed)
     actions = random_actions(num_envs, env.num_actions, seed)
     raw = RawPhysics(model, env.sim.state.copy(), env_targets(env, actions), nthread, cfg.env.sim.substeps)
     replay = ReplayPhysics(model, num_envs, nthread, cfg.env.sim.substeps)
@@ -354,6 +362,7 @@ def measure_case(
             runner = Runner(env, cfg, log_dir=None)
     best: dict[str, float] = {}
     pairs: list[float] = []  # env / replay of each round (same trajectory)
+    pairs_c: list[float] = []  # the same for env_compiled
     split = {"collect_s": float("nan"), "learn_s": float("nan")}
 
     def keep(name: str, value: float) -> None:
@@ -371,6 +380,11 @@ def measure_case(
                 keep("env", env_sps)
                 keep("replay", replay_sps)
                 pairs.append(env_sps / replay_sps)
+            if env_c is not None:
+                env_sps, replay_sps = env_and_replay_rates(env_c, replay, actions, steps)
+                keep("env_compiled", env_sps)
+                keep("replay_compiled", replay_sps)
+                pairs_c.append(env_sps / replay_sps)
             if "policy" in components:
                 keep("policy", policy_rate(actor, obs, steps, nthread))
             if "ppo" in components:
@@ -386,6 +400,8 @@ def measure_case(
         raw.close()
         replay.close()
         env.close()
+        if env_c is not None:
+            env_c.close()
     substeps = cfg.env.sim.substeps
     row: dict[str, Any] = {
         "num_envs": num_envs,
@@ -406,7 +422,10 @@ def measure_case(
         row["replay_sps"] = best["replay"]
         row["env_over_replay_rounds"] = [round(x, 4) for x in pairs]
         row["env_over_replay"] = float(np.median(pairs))
-    del runner, actor, env, raw, replay
+    if "env_compiled" in best:
+        row["env_compiled_over_replay_rounds"] = [round(x, 4) for x in pairs_c]
+        row["env_compiled_over_replay"] = float(np.median(pairs_c))
+    del runner, actor, env, env_c, raw, replay
     gc.collect()
     return row
 
@@ -496,7 +515,7 @@ def load_peer():
 
 # ---------------------------------------------------------------------- plot
 LINESTYLES = ("-", "--", ":", "-.")
-COLORS = {"raw": "black", "env": "tab:blue", "rollout": "tab:cyan", "policy": "tab:green",
+COLORS = {"raw": "black", "env": "tab:blue", "env_compiled": "tab:purple", "rollout": "tab:cyan", "policy": "tab:green",
           "ppo": "tab:orange", "train": "tab:red"}
 
 
@@ -573,12 +592,14 @@ def _print_row(row: dict[str, Any]) -> None:
     n, t, sps, ratio = row["num_envs"], row["threads"], row["sps"], row["ratio_to_raw"]
     print(f"envs {n:5d}  threads {t}  raw {sps['raw']:10.0f} steps/s  "
           f"({row['raw_physics_steps_per_s_per_thread']:,.0f} physics steps/s per thread)", flush=True)
-    for name in ("env", "rollout", "policy", "ppo", "train"):
+    for name in ("env", "env_compiled", "rollout", "policy", "ppo", "train"):
         if name in sps:
-            print(f"    {name:8s} {sps[name]:10.0f} samples/s  x{ratio[name]:.3f} raw", flush=True)
-    if "replay" in sps:
-        print(f"    replay   {sps['replay']:10.0f} steps/s    env / replay (same trajectory, median of rounds) "
-              f"x{row['env_over_replay']:.3f}", flush=True)
+            print(f"    {name:12s} {sps[name]:10.0f} samples/s  x{ratio[name]:.3f} raw", flush=True)
+    for env_name in ("env", "env_compiled"):
+        replay = env_name.replace("env", "replay")
+        if replay in sps:
+            print(f"    {replay:15s} {sps[replay]:10.0f} steps/s  {env_name} / {replay} (same trajectory, median of "
+                  f"rounds) x{row[env_name + '_over_replay']:.3f}", flush=True)
 
 
 def run(

@@ -76,6 +76,9 @@ class StabilizeEnv(VecEnv):
         self.keep_final_obs = False
         """Put the last observation and base state of finished envs in extras (Gymnasium, recording)."""
         self.reset()
+        self._sync_thresholds()
+        if cfg.compile_mdp:
+            self._compile_mdp()
 
     # ------------------------------------------------------------------ construction
     def _build_constants(self) -> None:
@@ -149,6 +152,10 @@ class StabilizeEnv(VecEnv):
         self.cohort = SuccessCohort(n, dev)  # what the curriculum's success gate reads (not the last 50)
         self.termination_counts = dict.fromkeys(term.REASONS, 0)
         self.common_step_counter = 0
+        self._slot = torch.zeros(1, dtype=torch.long, device=dev)  # the dwell window's column of this step
+        self._thresholds = torch.zeros(5, device=dev)  # see _sync_thresholds
+        self._thresholds_of = None
+        self._fused: dict = {}  # compiled step parts (env.compile_mdp)
 
     # ------------------------------------------------------------------ VecEnv contract
     def get_observations(self) -> TensorDict:
@@ -185,24 +192,30 @@ class StabilizeEnv(VecEnv):
         torch.clamp(actions.to(self.device), -1.0, 1.0, out=s.actions)
         s.joint_vel_prev.copy_(s.joint_vel)
         diverged = self.sim.step(self._targets(s.actions)).to(self.device)
-        derive(s, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index)
+        self._run("derive", self._derive_all)
         if bool(diverged.any()):
             s.sanitize_(diverged)
-        self.episode_length_buf += 1
         self.common_step_counter += 1
-        terminated, time_outs = self._terminations(diverged)
-        self._rewards(diverged)
-        dones = terminated | time_outs
+        self._slot.fill_(self.common_step_counter % self.dwell_steps)
+        self._sync_thresholds()
+        time_outs, dones = self._run("evaluate", self._evaluate)
         extras = {"time_outs": time_outs, "log": self._log_step()}
         done_ids = dones.nonzero(as_tuple=False).squeeze(-1)
+        # one frame per env per step, computed after the resets: a reset env's first frame is its start state
         if done_ids.numel() > 0:
             if self.keep_final_obs:
                 extras.update(self._final_observations(done_ids))
             extras["log"].update(self._finish_episodes(done_ids))
             self._reset_envs(done_ids)
-            derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index, done_ids)
-        # one frame per env per step, computed after the resets: a reset env's first frame is its start state
-        self._push_frames()
+            if self._fused:  # every row again: one fused call beats an eager gather of the reset rows
+                self._fused["derive_frames"]()
+            else:
+                derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index, done_ids)
+                self._frames()
+        else:
+            self._run("frames", self._frames)
+        self.actor_stack.push(self._actor_frame)
+        self.critic_stack.push(self._critic_frame)
         if done_ids.numel() > 0:
             self.actor_stack.reset(done_ids, self._actor_frame[done_ids])
             self.critic_stack.reset(done_ids, self._critic_frame[done_ids])
@@ -215,6 +228,55 @@ class StabilizeEnv(VecEnv):
         return self.get_observations(), self.rew_buf, dones, extras
 
     # ------------------------------------------------------------------ step parts
+    def _run(self, part: str, eager):
+        """A step part, compiled (`env.compile_mdp`) or eager; both compute the same maths."""
+        if not self._fused:
+            return eager()
+        if part == "derive":  # once per step: every part reads the same tensors
+            self._fused[part].check_bindings()
+        return self._fused[part]()
+
+    def _derive_all(self) -> None:
+        derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index)
+
+    def _evaluate(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Count the step, resolve terminations, add up rewards: time_outs and dones (N,)."""
+        diverged = self.sim.diverged.to(self.device)
+        self.episode_length_buf.add_(1)
+        terminated, time_outs = self._terminations(diverged)
+        self._rewards(diverged)
+        return time_outs, terminated | time_outs
+
+    def _derive_and_frames(self) -> None:
+        self._derive_all()
+        self._frames()
+
+    def _compile_mdp(self) -> None:
+        """Trace and compile the step parts (env.compile_mdp); a few seconds, cached by inductor on disk."""
+        from astrostab.env.fused import CompiledPart
+
+        self._priority  # noqa: B018 - a cached tensor: computed now, so the traced code finds it bound
+        try:
+            self._fused = {
+                "derive": CompiledPart(self, self._derive_all, "derive"),
+                "evaluate": CompiledPart(self, self._evaluate, "evaluate"),
+                "frames": CompiledPart(self, self._frames, "frames"),
+                "derive_frames": CompiledPart(self, self._derive_and_frames, "derive_frames"),
+            }
+        except Exception as err:  # no C++ compiler, an unsupported op: say which key to turn off
+            raise RuntimeError(
+                f"env.compile_mdp=true: TorchInductor could not compile the MDP ({type(err).__name__}: "
+                f"{str(err).splitlines()[0] if str(err) else ''}); set env.compile_mdp=false"
+            ) from err
+
+    def _sync_thresholds(self) -> None:
+        """The level's Table 6 thresholds as a float32 tensor (what comparing with a Python float rounds to)."""
+        p = self.curriculum.params
+        if p is not self._thresholds_of:
+            values = [p.lin_vel_min_mps, p.attitude_min_rad, p.ang_vel_min_radps, p.lin_vel_max_mps, p.attitude_max_rad]
+            self._thresholds.copy_(torch.tensor(values))
+            self._thresholds_of = p
+
     def _check_actions(self, actions: torch.Tensor) -> None:
         if actions.shape != (self.num_envs, self.num_actions):
             expected = (self.num_envs, self.num_actions)
@@ -248,26 +310,28 @@ class StabilizeEnv(VecEnv):
 
     def _terminations(self, diverged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Resolve each env's end reason; a failure (or divergence) in the same step beats success."""
-        s, p, tc, judge = self.state, self.curriculum.params, self.cfg.terminations, self._judge
-        slot = self.common_step_counter % self.dwell_steps
+        s, tc, judge = self.state, self.cfg.terminations, self._judge
+        # this level's thresholds (`_sync_thresholds`) and the dwell window's slot: tensors, not Python
+        # numbers, so that a compiled step reads their current values
+        lin_vel_min, attitude_min, ang_vel_min, lin_vel_max, attitude_max = self._thresholds.unbind()
         if judge == "window_vector_mean":
-            self._ang_window[:, slot] = s.base_ang_vel
+            self._ang_window.index_copy_(1, self._slot, s.base_ang_vel.unsqueeze(1))
             ang = term.net_turn_rate(self._ang_window)
         else:
-            self._ang_window[:, slot] = s.ang_speed
+            self._ang_window.index_copy_(1, self._slot, s.ang_speed.unsqueeze(1))
             ang = term.mean_ang_speed(self._ang_window) if judge == "window_mean" else s.ang_speed
-        calm = term.calm(s, p.lin_vel_min_mps, p.attitude_min_rad)
+        calm = term.calm(s, lin_vel_min, attitude_min)
         if judge == "instant":
-            calm &= ang <= p.ang_vel_min_radps
+            calm &= ang <= ang_vel_min
         self.stable_steps.add_(1).mul_(calm)
-        success = term.stabilized(self.stable_steps, self.dwell_steps, ang, p.ang_vel_min_radps)
+        success = term.stabilized(self.stable_steps, self.dwell_steps, ang, ang_vel_min)
         flags = torch.stack(
             [
                 diverged,
                 term.collision(s),
                 term.out_of_bounds(s, self.bounds_lower, self.bounds_upper),
-                term.overspeed(s, p.lin_vel_max_mps, tc.ang_vel_max_radps),
-                term.orientation_deviation(s, p.attitude_max_rad),
+                term.overspeed(s, lin_vel_max, tc.ang_vel_max_radps),
+                term.orientation_deviation(s, attitude_max),
                 success,
                 term.time_out(self.episode_length_buf, self.max_episode_length),
             ],
@@ -277,7 +341,7 @@ class StabilizeEnv(VecEnv):
         order = self._priority
         first = torch.argmax(flags.view(torch.uint8), dim=-1)
         any_flag = flags.any(dim=-1)
-        self.reason = torch.where(any_flag, order[first], -1)
+        self.reason.copy_(torch.where(any_flag, order[first], -1))
         time_outs = self.reason == term.REASONS.index("time_out")
         terminated = any_flag & ~time_outs
         return terminated, time_outs
@@ -301,12 +365,10 @@ class StabilizeEnv(VecEnv):
         self.rew_buf += terminal
         self.episode_sums[-1] += terminal
 
-    def _push_frames(self) -> None:
-        """Compute this step's Table 1 frames for every env and push them on the stacks."""
+    def _frames(self) -> None:
+        """This step's Table 1 frames for every env, into `_actor_frame` and `_critic_frame`."""
         actor_frame(self.state, self._actor_frame, self.joint_nominal)
         critic_frame(self.state, self._actor_frame, self._critic_frame)
-        self.actor_stack.push(self._actor_frame)
-        self.critic_stack.push(self._critic_frame)
 
     def _final_observations(self, ids: torch.Tensor) -> dict:
         """The last observation and base state of the envs `ids` that just ended, before their reset."""

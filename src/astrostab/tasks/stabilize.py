@@ -215,6 +215,9 @@ class StabilizeEnvCfg:
     episode starts in (Δθ = 0 at reset; stop the drift and spin without losing the attitude). The paper
     calls re-orientation future work (Section 5) and observes q_target as a per-episode input; see
     docs/paper-map.md."""
+    compile_mdp: bool = False
+    """Compile the step's MDP maths with TorchInductor (ours; needs a C++ compiler, a few seconds at start,
+    cached on disk). Same maths as eager to float32 rounding, not bitwise; see env/fused.py."""
 
     def check(self, prefix: str) -> None:
         norm = sum(q * q for q in self.target_quat) ** 0.5

@@ -211,6 +211,7 @@ ADDED_KEYS = (
     "policy.actor_anchor_decay",
     "ppo.critic_learning_rate",
     "ppo.use_clipped_value_loss",
+    "env.compile_mdp",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 
