@@ -207,8 +207,9 @@ class StabilizeEnv(VecEnv):
                 extras.update(self._final_observations(done_ids))
             extras["log"].update(self._finish_episodes(done_ids))
             self._reset_envs(done_ids)
-            if self._fused:  # every row again: one fused call beats an eager gather of the reset rows
-                self._fused["derive_frames"]()
+            if self._fused:  # every row again: a fused call beats an eager gather of the reset rows
+                self._fused["derive"]()
+                self._fused["frames"]()
             else:
                 derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index, done_ids)
                 self._frames()
@@ -247,12 +248,8 @@ class StabilizeEnv(VecEnv):
         self._rewards(diverged)
         return time_outs, terminated | time_outs
 
-    def _derive_and_frames(self) -> None:
-        self._derive_all()
-        self._frames()
-
     def _compile_mdp(self) -> None:
-        """Trace and compile the step parts (env.compile_mdp); a few seconds, cached by inductor on disk."""
+        """Trace and compile the step parts (env.compile_mdp): 15-30 s on 2 cores, less once cached by inductor."""
         from astrostab.env.fused import CompiledPart
 
         self._priority  # noqa: B018 - a cached tensor: computed now, so the traced code finds it bound
@@ -261,7 +258,6 @@ class StabilizeEnv(VecEnv):
                 "derive": CompiledPart(self, self._derive_all, "derive"),
                 "evaluate": CompiledPart(self, self._evaluate, "evaluate"),
                 "frames": CompiledPart(self, self._frames, "frames"),
-                "derive_frames": CompiledPart(self, self._derive_and_frames, "derive_frames"),
             }
         except Exception as err:  # no C++ compiler, an unsupported op: say which key to turn off
             raise RuntimeError(

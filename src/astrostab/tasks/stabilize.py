@@ -216,7 +216,7 @@ class StabilizeEnvCfg:
     calls re-orientation future work (Section 5) and observes q_target as a per-episode input; see
     docs/paper-map.md."""
     compile_mdp: bool = False
-    """Compile the step's MDP maths with TorchInductor (ours; needs a C++ compiler, a few seconds at start,
+    """Compile the step's MDP maths with TorchInductor (ours; needs a C++ compiler, 15-30 s at start,
     cached on disk). Same maths as eager to float32 rounding, not bitwise; see env/fused.py."""
 
     def check(self, prefix: str) -> None:
