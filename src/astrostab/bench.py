@@ -525,6 +525,7 @@ def plot(results: dict[str, Any], png_path: str | Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     rows = results["rows"]
     threads = sorted({r["threads"] for r in rows})
@@ -562,6 +563,9 @@ def plot(results: dict[str, Any], png_path: str | Path) -> Path:
         ax.set_xscale("log", base=2)
         ax.set_xticks(envs, [str(n) for n in envs])
         ax.minorticks_off()
+    for ax in (ax_sps, ax_ratio):  # labelled ticks at 1, 2, 5 x 10^k: a range within one decade still gets some
+        ax.yaxis.set_major_locator(matplotlib.ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
         ax.set_xlabel("num_envs")
         ax.grid(alpha=0.3)
     ax_sps.legend(fontsize=6, ncol=2)
