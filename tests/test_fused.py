@@ -1,5 +1,7 @@
 """env.compile_mdp: the TorchInductor-compiled step computes what the eager step computes."""
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -49,9 +51,25 @@ def test_compiled_step_refuses_a_rebound_tensor():
     cfg = cpu().env
     cfg.compile_mdp = True
     env = StabilizeEnv(cfg, num_envs=4, seed=0)
+    state = env.state
+    env.state = dataclasses.replace(state)  # the same tensors in a new holder
+    with pytest.raises(RuntimeError, match=r"env.state or env.sim was replaced"), torch.inference_mode():
+        env.step(torch.zeros(4, 26))
+    env.state = state
     env.stable_steps = env.stable_steps.clone()  # a new tensor the compiled code has never seen
     with pytest.raises(RuntimeError, match=r"stable_steps.*was replaced after compilation"), torch.inference_mode():
         env.step(torch.zeros(4, 26))
+
+
+def test_evaluation_env_is_eager_whatever_the_run_trained_with():
+    """Table 3 figures reproduce bitwise: the eval env ignores the checkpoint's compile_mdp."""
+    from astrostab.eval.protocol import make_eval_env
+
+    train = cpu()
+    train.env.compile_mdp = True
+    env = make_eval_env(train, seed=42, level="final", max_level_reached=0)
+    assert env._fused == {} and not env.cfg.compile_mdp
+    assert train.env.compile_mdp, "the run's own config is left as it was"
 
 
 def test_compile_mdp_must_be_a_bool():

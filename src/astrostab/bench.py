@@ -50,6 +50,9 @@ from astrostab.robot import export_xml, load_model
 COMPONENTS = ("raw", "env", "env_compiled", "policy", "ppo", "train")
 """Components selectable with --components; `rollout` is measured with `ppo` (it fills the storage)."""
 
+DEFAULT_COMPONENTS = ("raw", "env", "policy", "ppo", "train")
+"""What runs without --components: `env_compiled` is asked for by name (it needs a C++ compiler and ~20 s per N)."""
+
 ACTION_STD = 0.3
 """Random actions: N(0, 0.3) clamped to [-1, 1], the same as `astrostab demo`."""
 
@@ -331,7 +334,7 @@ def measure_case(
     steps: int,
     repeats: int,
     steps_per_env: int = 0,
-    components: Sequence[str] = COMPONENTS,
+    components: Sequence[str] = DEFAULT_COMPONENTS,
     seed: int = 0,
     physics: str = "paper",
     autocast: str = "off",
@@ -515,7 +518,7 @@ def load_peer():
 
 # ---------------------------------------------------------------------- plot
 LINESTYLES = ("-", "--", ":", "-.")
-COLORS = {"raw": "black", "env": "tab:blue", "env_compiled": "tab:purple", "rollout": "tab:cyan", "policy": "tab:green",
+COLORS = {"raw": "black", "env": "tab:blue", "env_compiled": "tab:pink", "rollout": "tab:cyan", "policy": "tab:green",
           "ppo": "tab:orange", "train": "tab:red"}
 
 
@@ -563,11 +566,11 @@ def plot(results: dict[str, Any], png_path: str | Path) -> Path:
         ax.set_xscale("log", base=2)
         ax.set_xticks(envs, [str(n) for n in envs])
         ax.minorticks_off()
+        ax.set_xlabel("num_envs")
+        ax.grid(alpha=0.3)
     for ax in (ax_sps, ax_ratio):  # labelled ticks at 1, 2, 5 x 10^k: a range within one decade still gets some
         ax.yaxis.set_major_locator(matplotlib.ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
         ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
-        ax.set_xlabel("num_envs")
-        ax.grid(alpha=0.3)
     ax_sps.legend(fontsize=6, ncol=2)
     ax_ratio.legend(fontsize=6, ncol=2)
     if ncols == 3:
@@ -614,7 +617,7 @@ def run(
     json_path: str | None = None,
     png_path: str | None = None,
     steps_per_env: int = 0,
-    components: Sequence[str] = COMPONENTS,
+    components: Sequence[str] = DEFAULT_COMPONENTS,
     rss: bool = True,
     peer: bool = False,
     peer_envs: Sequence[int] = (256,),

@@ -6,10 +6,13 @@ dynamo's frame and guard overhead (~40 us per call on the 2-core development mac
 benchmarks/README.md), so each part is traced once with `make_fx` over the env's own tensors and compiled
 by inductor directly: a call is then one generated function over the same buffers (~10 us).
 
-The traced functions are the env's eager methods themselves (one source of truth for the maths). While
-tracing, every tensor the env owns (its attributes, its MdpState fields, the simulator's views) is swapped
-for a graph input, so the compiled part reads and writes exactly those buffers on every call. Those
-tensors must therefore never be re-bound, only written in place; `CompiledPart` checks at call time that
+The traced functions are the env's eager methods themselves (one source of truth for the maths). Every
+tensor the env owns (its attributes, its MdpState fields, the simulator's views) is passed to `make_fx`
+as a graph input. make_fx runs the function on those very objects and tracks tensors by identity, so
+whichever path the code reaches a buffer by (an attribute, a functools.partial), it is recorded as that
+input, and the compiled part reads and writes exactly those buffers on every call. Tensors outside the
+list (index tables, module-level constants) are baked in as constants; none of them is ever written.
+The env's tensors must therefore never be re-bound, only written in place; `CompiledPart` checks that
 they are still the objects it was compiled for. Results match the eager path to float32 rounding, not
 bitwise: inductor orders reductions its own way.
 """
@@ -48,18 +51,13 @@ class CompiledPart:
 
     def __init__(self, env: Any, fn: Callable[[], Any], name: str):
         self.name = name
+        self._env, self._holders = env, (env.state, env.sim)
         self._slots = tensor_slots(env)
         self._tensors = [getattr(owner, attr) for owner, attr in self._slots]
         _check_no_shared_storage(env.sim, self._slots, self._tensors)
 
-        def traced(*proxies):
-            for (owner, attr), p in zip(self._slots, proxies, strict=True):
-                setattr(owner, attr, p)
-            try:
-                return fn()
-            finally:
-                for (owner, attr), t in zip(self._slots, self._tensors, strict=True):
-                    setattr(owner, attr, t)
+        def traced(*tensors):  # the env's own tensors (make_fx passes the same objects): fn reads them as usual
+            return fn()
 
         # make_fx runs the function on the real tensors while it records it: the env must not see that step
         saved = [t.clone() for t in self._tensors]
@@ -79,6 +77,8 @@ class CompiledPart:
 
     def check_bindings(self) -> None:
         """Fail loudly if an env tensor was re-bound since compilation (the compiled code would miss it)."""
+        if self._env.state is not self._holders[0] or self._env.sim is not self._holders[1]:
+            raise RuntimeError(f"compiled MDP part '{self.name}': env.state or env.sim was replaced after compilation")
         for (owner, attr), t in zip(self._slots, self._tensors, strict=True):
             if getattr(owner, attr) is not t:
                 raise RuntimeError(

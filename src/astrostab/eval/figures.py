@@ -24,6 +24,7 @@ from astrostab.env import StabilizeEnv
 from astrostab.env.math import quat_from_axis_angle, quat_mul
 from astrostab.env.terminations import REASONS
 from astrostab.eval.policy import deterministic_actions
+from astrostab.eval.protocol import eval_env_cfg
 from astrostab.train.presets import TrainCfg
 
 
@@ -201,7 +202,7 @@ def robustness_grid(
         raise ValueError(f"episodes_per_cell must be >= 1, got {episodes_per_cell}")
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # see protocol.evaluate: idle OpenMP workers starve the simulator
-    env = StabilizeEnv(cfg.env, num_envs=episodes_per_cell, seed=seed)
+    env = StabilizeEnv(eval_env_cfg(cfg.env), num_envs=episodes_per_cell, seed=seed)
     try:
         env.curriculum.pin("final")
         n = env.num_envs

@@ -8,6 +8,7 @@ Recorded episodes hold the base states so that anyone can judge success independ
 
 from __future__ import annotations
 
+import copy
 import json
 from dataclasses import asdict
 from pathlib import Path
@@ -18,15 +19,24 @@ import torch
 from astrostab.env import StabilizeEnv
 from astrostab.env.terminations import REASONS
 from astrostab.eval.policy import deterministic_actions
+from astrostab.tasks.stabilize import StabilizeEnvCfg
 from astrostab.train.presets import TrainCfg
 
 PAPER_SEEDS = (42, 603, 9049)
 """Table 3 seeds (the text's 663 is a typo of the table's 603)."""
 
 
+def eval_env_cfg(env_cfg: StabilizeEnvCfg) -> StabilizeEnvCfg:
+    """The run's env config for evaluation, always eager (`compile_mdp` off): evaluation figures then
+    reproduce bitwise whichever way the run trained, and a small eval env would not repay a compile."""
+    out = copy.deepcopy(env_cfg)
+    out.compile_mdp = False
+    return out
+
+
 def make_eval_env(cfg: TrainCfg, seed: int, level: int | str, max_level_reached: int) -> StabilizeEnv:
     """A single env with the curriculum pinned at `level` ("final", "max-reached" or an int)."""
-    env = StabilizeEnv(cfg.env, num_envs=1, seed=seed)
+    env = StabilizeEnv(eval_env_cfg(cfg.env), num_envs=1, seed=seed)
     env.curriculum.max_level_reached = max_level_reached
     env.curriculum.pin(level)
     env.reset()
