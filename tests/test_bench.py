@@ -42,3 +42,19 @@ def test_bench_physics_is_the_papers_unless_asked():
     assert (cpu.env.sim.timestep_s, cpu.env.sim.substeps) == (0.002, 5)
     with pytest.raises(ValueError, match="physics must be one of"):
         train_cfg(4, 1, physics="fast")
+
+
+def test_bench_without_a_compiler_measures_the_rest(tmp_path, monkeypatch, capsys):
+    """Where TorchInductor cannot compile, the env_compiled row is left out with a warning, not the run."""
+    import astrostab.env.fused as fused
+    from astrostab.bench import measure_case
+
+    def no_compiler(*args, **kwargs):
+        raise RuntimeError("InvalidCxxCompiler: no working C++ compiler found")
+
+    monkeypatch.setattr(fused.CompiledPart, "__init__", no_compiler)
+    model = export_model(tmp_path, train_cfg(4, 1).env.sim.timestep_s)
+    row = measure_case(4, 1, model, steps=3, repeats=1, components=("raw", "env", "env_compiled"))
+    assert "env" in row["sps"] and "env_compiled" not in row["sps"]
+    err = capsys.readouterr().err
+    assert "no env_compiled row at 4 envs" in err and "env.compile_mdp" in err

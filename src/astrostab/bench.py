@@ -50,8 +50,9 @@ from astrostab.robot import export_xml, load_model
 COMPONENTS = ("raw", "env", "env_compiled", "policy", "ppo", "train")
 """Components selectable with --components; `rollout` is measured with `ppo` (it fills the storage)."""
 
-DEFAULT_COMPONENTS = ("raw", "env", "policy", "ppo", "train")
-"""What runs without --components: `env_compiled` is asked for by name (it needs a C++ compiler and ~20 s per N)."""
+DEFAULT_COMPONENTS = COMPONENTS
+"""What runs without --components. `env_compiled` compiles for ~20 s per N first; where TorchInductor cannot
+compile (no C++ compiler), its row is left out with a warning and everything else is measured."""
 
 ACTION_STD = 0.3
 """Random actions: N(0, 0.3) clamped to [-1, 1], the same as `astrostab demo`."""
@@ -351,7 +352,10 @@ def measure_case(
     if "env_compiled" in components:
         cfg_c = copy.deepcopy(cfg.env)
         cfg_c.compile_mdp = True
-        env_c = StabilizeEnv(cfg_c, num_envs=num_envs, seed=seed)
+        try:
+            env_c = StabilizeEnv(cfg_c, num_envs=num_envs, seed=seed)
+        except RuntimeError as err:  # the compile failed: say so, measure the rest
+            print(f"warning: no env_compiled row at {num_envs} envs: {str(err).splitlines()[0]}", file=sys.stderr)
     actions = random_actions(num_envs, env.num_actions, seed)
     raw = RawPhysics(model, env.sim.state.copy(), env_targets(env, actions), nthread, cfg.env.sim.substeps)
     replay = ReplayPhysics(model, num_envs, nthread, cfg.env.sim.substeps)

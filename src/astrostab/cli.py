@@ -325,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=0, help="policy steps per measurement (0: auto)")
     p.add_argument("--repeats", type=int, default=3, help="best of this many alternating rounds")
     p.add_argument("--steps-per-env", type=int, default=0, help="PPO rollout length (0: the cpu preset's 60)")
-    p.add_argument("--components", nargs="+", default=["raw", "env", "policy", "ppo", "train"],
+    p.add_argument("--components", nargs="+", default=["raw", "env", "env_compiled", "policy", "ppo", "train"],
                    choices=["raw", "env", "env_compiled", "policy", "ppo", "train"],
                    help="raw physics is always measured; env_compiled: the env with env.compile_mdp=true")
     p.add_argument("--no-rss", action="store_true", help="skip the peak-RSS subprocesses")

@@ -78,7 +78,11 @@ class StabilizeEnv(VecEnv):
         self.reset()
         self._sync_thresholds()
         if cfg.compile_mdp:
-            self._compile_mdp()
+            try:
+                self._compile_mdp()
+            except Exception:
+                self.close()  # the caller never gets this env: stop its rollout threads here
+                raise
 
     # ------------------------------------------------------------------ construction
     def _build_constants(self) -> None:
