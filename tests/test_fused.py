@@ -43,7 +43,6 @@ def test_compiled_step_matches_eager(preset):
             ends += int(de.sum())
     assert ends > 0, "no episode ended: the reset path was not compared"
     assert eager.termination_counts == compiled.termination_counts
-    print(preset.__name__, eager.termination_counts)
     torch.testing.assert_close(compiled.episode_sums, eager.episode_sums, rtol=1e-4, atol=1e-4)
 
 

@@ -48,11 +48,9 @@ from mujoco import rollout
 from astrostab.robot import export_xml, load_model
 
 COMPONENTS = ("raw", "env", "env_compiled", "policy", "ppo", "train")
-"""Components selectable with --components; `rollout` is measured with `ppo` (it fills the storage)."""
-
-DEFAULT_COMPONENTS = COMPONENTS
-"""What runs without --components. `env_compiled` compiles for ~20 s per N first; where TorchInductor cannot
-compile (no C++ compiler), its row is left out with a warning and everything else is measured."""
+"""Components selectable with --components (all by default); `rollout` is measured with `ppo` (it fills the
+storage). `env_compiled` compiles for ~20 s per N first; where TorchInductor cannot compile (no C++
+compiler), its row is left out with a warning and everything else is measured."""
 
 ACTION_STD = 0.3
 """Random actions: N(0, 0.3) clamped to [-1, 1], the same as `astrostab demo`."""
@@ -335,7 +333,7 @@ def measure_case(
     steps: int,
     repeats: int,
     steps_per_env: int = 0,
-    components: Sequence[str] = DEFAULT_COMPONENTS,
+    components: Sequence[str] = COMPONENTS,
     seed: int = 0,
     physics: str = "paper",
     autocast: str = "off",
@@ -621,7 +619,7 @@ def run(
     json_path: str | None = None,
     png_path: str | None = None,
     steps_per_env: int = 0,
-    components: Sequence[str] = DEFAULT_COMPONENTS,
+    components: Sequence[str] = COMPONENTS,
     rss: bool = True,
     peer: bool = False,
     peer_envs: Sequence[int] = (256,),

@@ -160,6 +160,8 @@ class StabilizeEnv(VecEnv):
         self._thresholds = torch.zeros(5, device=dev)  # see _sync_thresholds
         self._thresholds_of = None
         self._fused: dict = {}  # compiled step parts (env.compile_mdp)
+        # the step's parts, bound once: eager methods, or their compiled versions (`_compile_mdp`)
+        self._step_derive, self._step_evaluate, self._step_frames = self._derive_all, self._evaluate, self._frames
 
     # ------------------------------------------------------------------ VecEnv contract
     def get_observations(self) -> TensorDict:
@@ -196,13 +198,15 @@ class StabilizeEnv(VecEnv):
         torch.clamp(actions.to(self.device), -1.0, 1.0, out=s.actions)
         s.joint_vel_prev.copy_(s.joint_vel)
         diverged = self.sim.step(self._targets(s.actions)).to(self.device)
-        self._run("derive", self._derive_all)
+        if self._fused:  # once per step: every compiled part reads the same tensors
+            self._fused["derive"].check_bindings()
+        self._step_derive()
         if bool(diverged.any()):
             s.sanitize_(diverged)
         self.common_step_counter += 1
         self._slot.fill_(self.common_step_counter % self.dwell_steps)
         self._sync_thresholds()
-        time_outs, dones = self._run("evaluate", self._evaluate)
+        time_outs, dones = self._step_evaluate()
         extras = {"time_outs": time_outs, "log": self._log_step()}
         done_ids = dones.nonzero(as_tuple=False).squeeze(-1)
         # one frame per env per step, computed after the resets: a reset env's first frame is its start state
@@ -212,13 +216,10 @@ class StabilizeEnv(VecEnv):
             extras["log"].update(self._finish_episodes(done_ids))
             self._reset_envs(done_ids)
             if self._fused:  # every row again: a fused call beats an eager gather of the reset rows
-                self._fused["derive"]()
-                self._fused["frames"]()
+                self._step_derive()
             else:
                 derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index, done_ids)
-                self._frames()
-        else:
-            self._run("frames", self._frames)
+        self._step_frames()
         self.actor_stack.push(self._actor_frame)
         self.critic_stack.push(self._critic_frame)
         if done_ids.numel() > 0:
@@ -233,14 +234,6 @@ class StabilizeEnv(VecEnv):
         return self.get_observations(), self.rew_buf, dones, extras
 
     # ------------------------------------------------------------------ step parts
-    def _run(self, part: str, eager):
-        """A step part, compiled (`env.compile_mdp`) or eager; both compute the same maths."""
-        if not self._fused:
-            return eager()
-        if part == "derive":  # once per step: every part reads the same tensors
-            self._fused[part].check_bindings()
-        return self._fused[part]()
-
     def _derive_all(self) -> None:
         derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index)
 
@@ -263,6 +256,9 @@ class StabilizeEnv(VecEnv):
                 "evaluate": CompiledPart(self, self._evaluate, "evaluate"),
                 "frames": CompiledPart(self, self._frames, "frames"),
             }
+            self._step_derive, self._step_evaluate, self._step_frames = (
+                self._fused["derive"], self._fused["evaluate"], self._fused["frames"]
+            )
         except Exception as err:  # no C++ compiler, an unsupported op: say which key to turn off
             raise RuntimeError(
                 f"env.compile_mdp=true: TorchInductor could not compile the MDP ({type(err).__name__}: "

@@ -11,9 +11,9 @@ from astrostab.env.math import quat_from_axis_angle
 from astrostab.tasks.stabilize import RandomizationCfg
 
 
-def _uniform_(u: torch.Tensor, lo, width) -> torch.Tensor:
-    """u ~ U[0, 1) in place -> lo + width * u: the same float64 operations as lo + (hi - lo) * u, fewer tensor ops."""
-    return u.mul_(width).add_(lo)
+def _uniform(gen: torch.Generator, shape, lo, width) -> torch.Tensor:
+    """lo + width * U[0, 1), float64, scaled in place: the float64 operations of lo + (hi - lo) * u in fewer ops."""
+    return torch.rand(shape, generator=gen, dtype=torch.float64).mul_(width).add_(lo)
 
 
 @functools.lru_cache(maxsize=64)
@@ -50,17 +50,17 @@ def sample_starts(
     qpos = nominal_qpos.to(f64).expand(k, -1).clone()
     qvel = torch.zeros(k, nominal_qpos.shape[0] - 1, dtype=f64)
     (x_lo, x_hi), (yz_lo, yz_hi) = cfg.base_pos_x_m, cfg.base_pos_yz_m
-    qpos[:, 0] += _uniform_(torch.rand(k, generator=gen, dtype=f64), x_lo, x_hi - x_lo)
-    qpos[:, 1:3] += _uniform_(torch.rand(k, 2, generator=gen, dtype=f64), yz_lo, yz_hi - yz_lo)
+    qpos[:, 0] += _uniform(gen, k, x_lo, x_hi - x_lo)
+    qpos[:, 1:3] += _uniform(gen, (k, 2), yz_lo, yz_hi - yz_lo)
     axis = torch.randint(0, 3, (k,), generator=gen)
-    angle = _uniform_(torch.rand(k, generator=gen, dtype=f64), -1.0, 2.0).mul_(limit[axis])
+    angle = _uniform(gen, k, -1.0, 2.0).mul_(limit[axis])
     qpos[:, 3:7] = quat_from_axis_angle(_AXES[axis], angle)
     j = cfg.joint_pos_rad
-    joints = _uniform_(torch.rand(k, lower.shape[0], generator=gen, dtype=f64), -j, j - (-j)).add_(qpos[:, 7:])
+    joints = _uniform(gen, (k, lower.shape[0]), -j, j - (-j)).add_(qpos[:, 7:])
     torch.clamp(joints, lower.to(f64), upper.to(f64), out=qpos[:, 7:])
-    qvel[:, 0:3] = _uniform_(torch.rand(k, 3, generator=gen, dtype=f64), lin_lo, lin_width)
+    qvel[:, 0:3] = _uniform(gen, (k, 3), lin_lo, lin_width)
     w = cfg.ang_vel_radps
-    qvel[:, 3:6] = _uniform_(torch.rand(k, 3, generator=gen, dtype=f64), -w, w - (-w))
+    qvel[:, 3:6] = _uniform(gen, (k, 3), -w, w - (-w))
     return qpos, qvel, axis
 
 
