@@ -58,3 +58,57 @@ def test_bench_without_a_compiler_measures_the_rest(tmp_path, monkeypatch, capsy
     assert "env" in row["sps"] and "env_compiled" not in row["sps"]
     err = capsys.readouterr().err
     assert "no env_compiled row at 4 envs" in err and "env.compile_mdp" in err
+
+
+def test_train_bound_is_physics_plus_the_measured_update(tmp_path):
+    """train / raw <= 1 / (1 + raw / update): an update as fast as the physics caps training at 0.5x raw."""
+    from astrostab.bench import measure_case, train_bound
+
+    assert train_bound(100.0, 100.0) == 0.5
+    assert train_bound(100.0, 300.0) == 0.75
+    model = export_model(tmp_path, train_cfg(4, 1).env.sim.timestep_s)
+    row = measure_case(4, 1, model, steps=3, repeats=1, steps_per_env=4, components=("raw", "ppo"))
+    sps = row["sps"]
+    assert row["train_bound"] == train_bound(sps["raw"], sps["ppo"])
+    assert 0.0 < row["train_bound"] < 1.0
+
+
+def test_importing_astrostab_shortens_openmp_spinning_unless_the_user_chose():
+    """astrostab sets libgomp's spin count before torch loads, and leaves a user's own choice alone."""
+    import os
+    import subprocess
+    import sys
+
+    import astrostab
+
+    code = "import os, astrostab, torch; print(os.environ.get('GOMP_SPINCOUNT'))"
+    base = {k: v for k, v in os.environ.items() if k not in ("GOMP_SPINCOUNT", "OMP_WAIT_POLICY")}
+
+    def spin(**extra: str) -> str:
+        out = subprocess.run([sys.executable, "-c", code], env={**base, **extra}, capture_output=True, text=True,
+                             check=True)
+        return out.stdout.strip()
+
+    assert spin() == astrostab.GOMP_SPINCOUNT
+    assert spin(GOMP_SPINCOUNT="300000") == "300000"
+    assert spin(OMP_WAIT_POLICY="ACTIVE") == "None"
+
+
+def test_bench_learner_on_a_compiled_env_fails_loudly_without_a_compiler(tmp_path, monkeypatch):
+    """--compile-mdp asks for the ppo/train rows on a compiled env: no compiler is an error, not a silent eager row."""
+    import pytest
+
+    import astrostab.env.fused as fused
+    from astrostab.bench import measure_case
+    from astrostab.cli import build_parser
+
+    assert build_parser().parse_args(["bench", "--compile-mdp"]).compile_mdp is True
+    assert build_parser().parse_args(["bench"]).compile_mdp is False
+
+    def no_compiler(*args, **kwargs):
+        raise RuntimeError("InvalidCxxCompiler: no working C++ compiler found")
+
+    monkeypatch.setattr(fused.CompiledPart, "__init__", no_compiler)
+    model = export_model(tmp_path, train_cfg(4, 1).env.sim.timestep_s)
+    with pytest.raises(RuntimeError, match=r"env\.compile_mdp"):
+        measure_case(4, 1, model, steps=3, repeats=1, steps_per_env=4, components=("raw", "ppo"), compile_mdp=True)

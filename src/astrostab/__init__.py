@@ -2,7 +2,21 @@
 
 from __future__ import annotations
 
+import os
+
 __version__ = "0.1.0"
+
+GOMP_SPINCOUNT = "20000"
+"""Spin iterations of torch's idle OpenMP workers before they sleep (libgomp's own default: 300,000).
+
+In a rollout, the policy's forward pass on T threads hands the cores straight to MuJoCo's rollout threads; with
+libgomp's default the finished OpenMP worker keeps spinning on one of them for a while, and the env step that
+follows took ~3 ms longer at 256 envs (benchmarks/README.md, session 11). libgomp reads the variable once, when
+torch loads it, so it is set here, before astrostab imports torch. A GOMP_SPINCOUNT or OMP_WAIT_POLICY of your
+own is left as it is.
+"""
+if "OMP_WAIT_POLICY" not in os.environ:
+    os.environ.setdefault("GOMP_SPINCOUNT", GOMP_SPINCOUNT)
 
 
 def make_env(task: str = "stabilize", num_envs: int = 1, seed: int = 0, device: str = "cpu", cfg=None, preset="paper"):

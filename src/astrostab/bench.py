@@ -112,6 +112,8 @@ def machine_info() -> dict[str, Any]:
         "mujoco": mujoco.__version__,
         "torch": torch.__version__,
         "loadavg_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        # how torch's idle OpenMP workers wait (astrostab sets GOMP_SPINCOUNT unless you did)
+        "openmp": {k: os.environ.get(k) for k in ("GOMP_SPINCOUNT", "OMP_WAIT_POLICY", "OMP_NUM_THREADS")},
     }
 
 
@@ -299,6 +301,15 @@ def train_rate(runner, nthread: int) -> tuple[float, float, float]:
     return rate, split.get("collect", float("nan")), split.get("learn", float("nan"))
 
 
+def train_bound(raw_sps: float, update_sps: float) -> float:
+    """Highest train / raw a learner with this update can reach: the rollout costs only its raw physics.
+
+    An iteration of S samples takes at least S / raw (physics) + S / update (the PPO update, measured), so
+    train / raw <= 1 / (1 + raw / update). Policy inference, the MDP and rsl_rl's bookkeeping only lower it.
+    """
+    return 1.0 / (1.0 + raw_sps / update_sps)
+
+
 PHYSICS = {"paper": {"timestep_s": 0.001, "substeps": 10}, "cpu": {}}
 """Physics of a measurement: the paper's 1 ms x 10 substeps (the issue's targets), or the cpu preset's own."""
 
@@ -337,8 +348,12 @@ def measure_case(
     seed: int = 0,
     physics: str = "paper",
     autocast: str = "off",
+    compile_mdp: bool = False,
 ) -> dict[str, Any]:
-    """All selected components at one (N, T); best of `repeats` rounds, each round raw first, then the rest."""
+    """All selected components at one (N, T); best of `repeats` rounds, each round raw first, then the rest.
+
+    `compile_mdp`: the `ppo` and `train` rows step the compiled env (env.compile_mdp=true); `env` stays eager.
+    """
     from astrostab.env import StabilizeEnv
     from astrostab.eval.policy import build_actor, dummy_obs
     from astrostab.train.runner import Runner
@@ -347,12 +362,15 @@ def measure_case(
     torch.manual_seed(seed)
     env = StabilizeEnv(cfg.env, num_envs=num_envs, seed=seed)
     env_c = None
-    if "env_compiled" in components:
+    learner_steps = ("ppo" in components or "train" in components)
+    if "env_compiled" in components or (compile_mdp and learner_steps):
         cfg_c = copy.deepcopy(cfg.env)
         cfg_c.compile_mdp = True
         try:
             env_c = StabilizeEnv(cfg_c, num_envs=num_envs, seed=seed)
         except RuntimeError as err:  # the compile failed: say so, measure the rest
+            if compile_mdp and learner_steps:
+                raise
             print(f"warning: no env_compiled row at {num_envs} envs: {str(err).splitlines()[0]}", file=sys.stderr)
     actions = random_actions(num_envs, env.num_actions, seed)
     raw = RawPhysics(model, env.sim.state.copy(), env_targets(env, actions), nthread, cfg.env.sim.substeps)
@@ -362,9 +380,9 @@ def measure_case(
         actor = build_actor(cfg).eval()
         obs = dummy_obs(cfg, num_envs)
         obs["actor"].normal_(generator=torch.Generator().manual_seed(seed))
-    if "ppo" in components or "train" in components:
+    if learner_steps:
         with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints both networks
-            runner = Runner(env, cfg, log_dir=None)
+            runner = Runner(env_c if compile_mdp else env, cfg, log_dir=None)
     best: dict[str, float] = {}
     pairs: list[float] = []  # env / replay of each round (same trajectory)
     pairs_c: list[float] = []  # the same for env_compiled
@@ -385,7 +403,7 @@ def measure_case(
                 keep("env", env_sps)
                 keep("replay", replay_sps)
                 pairs.append(env_sps / replay_sps)
-            if env_c is not None:
+            if env_c is not None and "env_compiled" in components:
                 env_sps, replay_sps = env_and_replay_rates(env_c, replay, actions, steps)
                 keep("env_compiled", env_sps)
                 keep("replay_compiled", replay_sps)
@@ -413,6 +431,7 @@ def measure_case(
         "threads": nthread,
         "steps": steps,
         "num_steps_per_env": cfg.runner.num_steps_per_env,
+        "learner_env_compiled": bool(compile_mdp and learner_steps),
         "sps": best,
         "ratio_to_raw": {k: v / best["raw"] for k, v in best.items() if k != "raw"},
         "raw_physics_steps_per_s": best["raw"] * substeps,
@@ -420,6 +439,8 @@ def measure_case(
     }
     if "train" in best:
         row["train_split_s"] = split
+    if "ppo" in best:
+        row["train_bound"] = train_bound(best["raw"], best["ppo"])
     # flat keys of the first version of this file
     row["raw_sps"] = best["raw"]
     if "env" in best:
@@ -604,6 +625,9 @@ def _print_row(row: dict[str, Any]) -> None:
     for name in ("env", "env_compiled", "rollout", "policy", "ppo", "train"):
         if name in sps:
             print(f"    {name:12s} {sps[name]:10.0f} samples/s  x{ratio[name]:.3f} raw", flush=True)
+    if "train_bound" in row:
+        print(f"    {'train bound':12s} x{row['train_bound']:.3f} raw  (physics + the measured update, nothing else)",
+              flush=True)
     for env_name in ("env", "env_compiled"):
         replay = env_name.replace("env", "replay")
         if replay in sps:
@@ -627,6 +651,7 @@ def run(
     seed: int = 0,
     physics: str = "paper",
     autocast: str = "off",
+    compile_mdp: bool = False,
 ) -> dict[str, Any]:
     """Measure every component at every (num_envs, threads); write JSON and PNG if asked; return the results."""
     if repeats < 1:
@@ -643,6 +668,7 @@ def run(
         "machine": machine_info(),
         "physics": physics,
         "autocast": autocast,
+        "compile_mdp": compile_mdp,
         "substeps": cfg.env.sim.substeps,
         "timestep_s": cfg.env.sim.timestep_s,
         "num_steps_per_env": cfg.runner.num_steps_per_env,
@@ -659,7 +685,7 @@ def run(
         for n in envs:
             for t in thread_list:
                 row = measure_case(n, t, model, auto_steps(n, steps), repeats, steps_per_env, components, seed,
-                                   physics, autocast)
+                                   physics, autocast, compile_mdp)
                 results["rows"].append(row)
                 _print_row(row)
         if rss:

@@ -240,6 +240,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         steps_per_env=args.steps_per_env,
         components=args.components,
         autocast=args.autocast,
+        compile_mdp=args.compile_mdp,
         physics=args.physics,
         rss=not args.no_rss,
         peer=args.peer,
@@ -336,6 +337,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="paper: 1 ms x 10 substeps, as the targets are set (default); cpu: the cpu preset's 2 ms x 5")
     p.add_argument("--autocast", choices=["off", "bf16"], default="off",
                    help="ppo.autocast of the ppo and train rows (bf16: actor and critic matmuls in bf16)")
+    p.add_argument("--compile-mdp", action="store_true",
+                   help="the ppo and train rows step the env with env.compile_mdp=true (the env row stays eager)")
     p.add_argument("--json", metavar="OUT", default=None)
     p.add_argument("--png", metavar="OUT", default=None, help="scaling plot (default: next to --json)")
     p.set_defaults(fn=_cmd_bench)
