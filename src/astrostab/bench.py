@@ -571,6 +571,11 @@ def plot(results: dict[str, Any], png_path: str | Path) -> Path:
             if name != "raw":
                 yr = [r["ratio_to_raw"][name] for r in sub if name in r["sps"]]
                 ax_ratio.plot(x, yr, style, marker="o", ms=3, color=COLORS[name], label=f"{name} ({t} thr)")
+        bound = [(r["num_envs"], r["train_bound"]) for r in sub if "train_bound" in r]
+        if bound:  # the most the measured update allows train / raw to be
+            x, y = zip(*bound, strict=True)
+            ax_ratio.plot(x, y, style, marker="_", ms=14, mew=2, color=COLORS["train"], alpha=0.6,
+                          label=f"train bound ({t} thr)")
     peer = results.get("peer")
     if peer:
         for r in peer["rows"]:
