@@ -92,6 +92,10 @@ def test_importing_astrostab_shortens_openmp_spinning_unless_the_user_chose():
     assert spin() == astrostab.GOMP_SPINCOUNT
     assert spin(GOMP_SPINCOUNT="300000") == "300000"
     assert spin(OMP_WAIT_POLICY="ACTIVE") == "None"
+    # torch already loaded libgomp: too late, so the environment does not claim a setting that is not in force
+    late_code = "import os, torch, astrostab; print(os.environ.get('GOMP_SPINCOUNT'))"
+    late = subprocess.run([sys.executable, "-c", late_code], env=base, capture_output=True, text=True, check=True)
+    assert late.stdout.strip() == "None"
 
 
 def test_bench_learner_on_a_compiled_env_fails_loudly_without_a_compiler(tmp_path, monkeypatch):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 
 __version__ = "0.1.0"
 
@@ -12,10 +13,11 @@ GOMP_SPINCOUNT = "20000"
 In a rollout, the policy's forward pass on T threads hands the cores straight to MuJoCo's rollout threads; with
 libgomp's default the finished OpenMP worker keeps spinning on one of them for a while, and the env step that
 follows took ~3 ms longer at 256 envs (benchmarks/README.md, session 11). libgomp reads the variable once, when
-torch loads it, so it is set here, before astrostab imports torch. A GOMP_SPINCOUNT or OMP_WAIT_POLICY of your
-own is left as it is.
+torch loads it, so it is set here, before astrostab imports torch, and only then: after `import torch` it would
+no longer take effect, and the environment (which `astrostab bench` records) would claim it had. A GOMP_SPINCOUNT
+or OMP_WAIT_POLICY of your own is left as it is.
 """
-if "OMP_WAIT_POLICY" not in os.environ:
+if "torch" not in sys.modules and "OMP_WAIT_POLICY" not in os.environ:
     os.environ.setdefault("GOMP_SPINCOUNT", GOMP_SPINCOUNT)
 
 
