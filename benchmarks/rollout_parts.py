@@ -14,6 +14,9 @@ line, not in the script.
 
 from __future__ import annotations
 
+import astrostab  # noqa: F401 - first, so that it sets GOMP_SPINCOUNT before torch loads libgomp
+
+# isort: split
 import argparse
 import contextlib
 import io
