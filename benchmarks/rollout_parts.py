@@ -4,8 +4,9 @@
     GOMP_SPINCOUNT=300000 python benchmarks/rollout_parts.py  # libgomp's own default, for an A/B
     python benchmarks/rollout_parts.py --sleep-ms 4           # odd blocks sleep between act and env.step
 
-Prints ms per policy step of each part. The loop is `OnPolicyRunner.learn`'s rollout (act, step, process_env_step)
-after one warm-up `learn(1)`, in inference mode, on `presets.cpu()` with the bench's paper physics. With
+Prints ms per policy step of each part. The loop is `OnPolicyRunner.learn`'s rollout (act, env.step,
+process_env_step, the logger's step; rsl_rl's `check_nan` is off in training) after one warm-up `learn(1)`, in
+inference mode, on `presets.cpu()` with the bench's paper physics. With
 `--sleep-ms`, every second block of 60 steps sleeps that long between `act` and `env.step`, and the env step of
 those blocks is printed apart: if it is faster, something the policy's forward pass left running (torch's
 OpenMP workers) was slowing the physics. GOMP_SPINCOUNT is read when torch loads libgomp: set it on the command
@@ -48,8 +49,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             runner = Runner(env, cfg, log_dir=None)
         runner.learn(1)
         alg, k = runner.alg, cfg.runner.num_steps_per_env
-        parts = {"act": 0.0, "env.step": 0.0, "process_env_step": 0.0}
-        step_by_parity = [0.0, 0.0]
+        parts = {"act": 0.0, "env.step": 0.0, "process_env_step": 0.0, "logger": 0.0}
+        step_by_parity, steps_by_parity = [0.0, 0.0], [0, 0]
         obs = env.get_observations()
         with torch.inference_mode():
             for block in range(args.blocks):
@@ -64,10 +65,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                     t2 = time.perf_counter()
                     alg.process_env_step(obs, rewards, dones, extras)
                     t3 = time.perf_counter()
+                    runner.logger.process_env_step(rewards, dones, extras, None)
+                    t4 = time.perf_counter()
                     parts["act"] += t1 - t0
                     parts["env.step"] += t2 - t1
                     parts["process_env_step"] += t3 - t2
+                    parts["logger"] += t4 - t3
                     step_by_parity[block % 2] += t2 - t1
+                    steps_by_parity[block % 2] += 1
                 alg.storage.clear()
     finally:
         env.close()
@@ -77,8 +82,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"  total            {1e3 * sum(parts.values()) / n:7.2f} ms/step")
     for name, seconds in parts.items():
         print(f"  {name:16s} {1e3 * seconds / n:7.2f} ms/step")
-    if args.sleep_ms:
-        even, odd = (1e3 * s / (n / 2) for s in step_by_parity)
+    if args.sleep_ms and args.blocks > 1:
+        even, odd = (1e3 * s / c for s, c in zip(step_by_parity, steps_by_parity, strict=True))
         print(f"  env.step without / with a {args.sleep_ms:g} ms sleep before it: {even:.2f} / {odd:.2f} ms")
     return 0
 

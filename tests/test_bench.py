@@ -85,8 +85,8 @@ def test_importing_astrostab_shortens_openmp_spinning_unless_the_user_chose():
     base = {k: v for k, v in os.environ.items() if k not in ("GOMP_SPINCOUNT", "OMP_WAIT_POLICY")}
 
     def spin(**extra: str) -> str:
-        out = subprocess.run([sys.executable, "-c", code], env={**base, **extra}, capture_output=True, text=True,
-                             check=True)
+        out = subprocess.run([sys.executable, "-c", code], env={**base, **extra}, capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr[-2000:]
         return out.stdout.strip()
 
     assert spin() == astrostab.GOMP_SPINCOUNT
@@ -94,7 +94,8 @@ def test_importing_astrostab_shortens_openmp_spinning_unless_the_user_chose():
     assert spin(OMP_WAIT_POLICY="ACTIVE") == "None"
     # torch already loaded libgomp: too late, so the environment does not claim a setting that is not in force
     late_code = "import os, torch, astrostab; print(os.environ.get('GOMP_SPINCOUNT'))"
-    late = subprocess.run([sys.executable, "-c", late_code], env=base, capture_output=True, text=True, check=True)
+    late = subprocess.run([sys.executable, "-c", late_code], env=base, capture_output=True, text=True)
+    assert late.returncode == 0, late.stderr[-2000:]
     assert late.stdout.strip() == "None"
 
 
@@ -116,3 +117,37 @@ def test_bench_learner_on_a_compiled_env_fails_loudly_without_a_compiler(tmp_pat
     model = export_model(tmp_path, train_cfg(4, 1).env.sim.timestep_s)
     with pytest.raises(RuntimeError, match=r"env\.compile_mdp"):
         measure_case(4, 1, model, steps=3, repeats=1, steps_per_env=4, components=("raw", "ppo"), compile_mdp=True)
+
+
+def test_bench_learner_rows_step_the_compiled_env_when_asked(tmp_path, monkeypatch):
+    """--compile-mdp: the Runner gets the compiled env, the env row stays eager, no env_compiled row unasked."""
+    import astrostab.env.fused as fused
+    import astrostab.train.runner as runner_module
+    from astrostab.bench import measure_case
+
+    class EagerPart:  # stands in for TorchInductor (a compile costs ~20 s): runs the traced function as it is
+        def __init__(self, env, fn, name):
+            self.fn = fn
+
+        def __call__(self):
+            return self.fn()
+
+        def check_bindings(self) -> None:
+            pass
+
+    runner_envs = []
+
+    class SpyRunner(runner_module.Runner):
+        def __init__(self, env, cfg, log_dir):
+            runner_envs.append(env.cfg.compile_mdp)
+            super().__init__(env, cfg, log_dir)
+
+    monkeypatch.setattr(fused, "CompiledPart", EagerPart)
+    monkeypatch.setattr(runner_module, "Runner", SpyRunner)
+    model = export_model(tmp_path, train_cfg(4, 1).env.sim.timestep_s)
+    row = measure_case(4, 1, model, steps=3, repeats=1, steps_per_env=4, components=("raw", "env", "ppo"),
+                       compile_mdp=True)
+    assert runner_envs == [True] and row["learner_env_compiled"] is True
+    assert "env" in row["sps"] and "env_compiled" not in row["sps"] and "train_bound" in row
+    row = measure_case(4, 1, model, steps=3, repeats=1, components=("raw", "env"), compile_mdp=True)
+    assert row["learner_env_compiled"] is False and "train_bound" not in row and runner_envs == [True]

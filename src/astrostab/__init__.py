@@ -15,7 +15,8 @@ libgomp's default the finished OpenMP worker keeps spinning on one of them for a
 follows took ~3 ms longer at 256 envs (benchmarks/README.md, session 11). libgomp reads the variable once, when
 torch loads it, so it is set here, before astrostab imports torch, and only then: after `import torch` it would
 no longer take effect, and the environment (which `astrostab bench` records) would claim it had. A GOMP_SPINCOUNT
-or OMP_WAIT_POLICY of your own is left as it is.
+or OMP_WAIT_POLICY of your own is left as it is. It only matters for torch builds on GNU OpenMP (the Linux x86
+wheels), and only if nothing else loaded libgomp first.
 """
 if "torch" not in sys.modules and "OMP_WAIT_POLICY" not in os.environ:
     os.environ.setdefault("GOMP_SPINCOUNT", GOMP_SPINCOUNT)

@@ -369,7 +369,8 @@ def measure_case(
         try:
             env_c = StabilizeEnv(cfg_c, num_envs=num_envs, seed=seed)
         except RuntimeError as err:  # the compile failed: say so, measure the rest
-            if compile_mdp and learner_steps:
+            if compile_mdp and learner_steps:  # the learner rows were asked for on a compiled env
+                env.close()
                 raise
             print(f"warning: no env_compiled row at {num_envs} envs: {str(err).splitlines()[0]}", file=sys.stderr)
     actions = random_actions(num_envs, env.num_actions, seed)
@@ -629,7 +630,8 @@ def _print_row(row: dict[str, Any]) -> None:
           f"({row['raw_physics_steps_per_s_per_thread']:,.0f} physics steps/s per thread)", flush=True)
     for name in ("env", "env_compiled", "rollout", "policy", "ppo", "train"):
         if name in sps:
-            print(f"    {name:12s} {sps[name]:10.0f} samples/s  x{ratio[name]:.3f} raw", flush=True)
+            tag = "  (compiled env)" if row.get("learner_env_compiled") and name in ("rollout", "ppo", "train") else ""
+            print(f"    {name:12s} {sps[name]:10.0f} samples/s  x{ratio[name]:.3f} raw{tag}", flush=True)
     if "train_bound" in row:
         print(f"    {'train bound':12s} x{row['train_bound']:.3f} raw  (physics + the measured update, nothing else)",
               flush=True)
