@@ -468,8 +468,12 @@ class StabilizeEnv(VecEnv):
 
     @property
     def success_rate(self) -> float:
-        """Fraction of the last 50 completed episodes that ended in success (the paper's metric)."""
-        return float(np.mean(self.success_history)) if self.success_history else math.nan
+        """Fraction of the last 50 completed episodes that ended in success (the paper's metric).
+
+        Read every step: a Python sum over the 50 bools, where np.mean first converts the deque (~25 us).
+        """
+        history = self.success_history
+        return sum(history) / len(history) if history else math.nan
 
     def state_dict(self) -> dict:
         """Everything needed to continue bit-for-bit: worlds, histories, stacks, curriculum, RNG."""
