@@ -8,6 +8,11 @@ from astrostab.bench import ReplayPhysics, env_and_replay_rates, export_model, r
 from astrostab.env import StabilizeEnv
 
 
+def _no_compiler(*args, **kwargs):
+    """Stands in for `CompiledPart.__init__` on a machine without a C++ compiler."""
+    raise RuntimeError("InvalidCxxCompiler: no working C++ compiler found")
+
+
 def test_replay_repeats_the_timed_env_pass_bitwise(tmp_path):
     cfg = train_cfg(4, 1)
     env = StabilizeEnv(cfg.env, num_envs=4, seed=0)
@@ -49,10 +54,7 @@ def test_bench_without_a_compiler_measures_the_rest(tmp_path, monkeypatch, capsy
     import astrostab.env.fused as fused
     from astrostab.bench import measure_case
 
-    def no_compiler(*args, **kwargs):
-        raise RuntimeError("InvalidCxxCompiler: no working C++ compiler found")
-
-    monkeypatch.setattr(fused.CompiledPart, "__init__", no_compiler)
+    monkeypatch.setattr(fused.CompiledPart, "__init__", _no_compiler)
     model = export_model(tmp_path, train_cfg(4, 1).env.sim.timestep_s)
     row = measure_case(4, 1, model, steps=3, repeats=1, components=("raw", "env", "env_compiled"))
     assert "env" in row["sps"] and "env_compiled" not in row["sps"]
@@ -110,10 +112,7 @@ def test_bench_learner_on_a_compiled_env_fails_loudly_without_a_compiler(tmp_pat
     assert build_parser().parse_args(["bench", "--compile-mdp"]).compile_mdp is True
     assert build_parser().parse_args(["bench"]).compile_mdp is False
 
-    def no_compiler(*args, **kwargs):
-        raise RuntimeError("InvalidCxxCompiler: no working C++ compiler found")
-
-    monkeypatch.setattr(fused.CompiledPart, "__init__", no_compiler)
+    monkeypatch.setattr(fused.CompiledPart, "__init__", _no_compiler)
     model = export_model(tmp_path, train_cfg(4, 1).env.sim.timestep_s)
     with pytest.raises(RuntimeError, match=r"env\.compile_mdp"):
         measure_case(4, 1, model, steps=3, repeats=1, steps_per_env=4, components=("raw", "ppo"), compile_mdp=True)
