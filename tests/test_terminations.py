@@ -195,18 +195,27 @@ def test_stabilized_dwell_from_config():
     assert term.stabilized(calm_steps, dwell, _t([0.0, 0.0]), cfg.ang_vel_min_radps).tolist() == [False, True]
 
 
-def test_calm_step_counter_as_env_counts():
-    """The env counts calm steps with add_(1).mul_(calm): any non-calm step restarts the dwell."""
-    calm_steps = torch.zeros(2, dtype=torch.long)
-    history = [
-        [True, True],
-        [True, False],  # env 1 breaks the streak
-        [True, True],
-    ]
-    for row in history:
-        calm_steps.add_(1).mul_(torch.tensor(row))
-    assert calm_steps.tolist() == [3, 1]
-    assert term.stabilized(calm_steps, 3, _t([0.0, 0.0]), 0.1).tolist() == [True, False]
+def test_env_dwell_counter_restarts_when_a_step_is_not_calm():
+    """The env's own counter (not a copy of it): a non-calm step in the streak restarts the dwell."""
+    import astrostab
+
+    env = astrostab.make_env(num_envs=2, seed=0)
+    try:
+        s = env.state
+        for name in ("base_pos", "lin_speed", "ang_speed", "attitude_error"):
+            getattr(s, name).zero_()
+        s.head_contact.zero_()
+        s.torso_contact.zero_()
+        env.episode_length_buf.zero_()
+        env.stable_steps.zero_()
+        env._ang_window.zero_()
+        for k in range(env.dwell_steps + 1):
+            s.lin_speed[1] = 1.0 if k == 3 else 0.0  # env 1 is too fast once, at step 3
+            env._evaluate()
+        assert env.stable_steps.tolist() == [env.dwell_steps + 1, env.dwell_steps - 3]
+        assert env.reason.tolist()[1] == -1  # env 1 has not held eq. (1) for the dwell yet
+    finally:
+        env.close()
 
 
 def test_reasons_order():

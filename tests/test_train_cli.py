@@ -13,8 +13,8 @@ from astrostab.train.checkpoint import checkpoints_in, load_checkpoint
 TINY = ["--set", "runner.num_steps_per_env=8", "--set", "runner.save_interval=1", "--num-envs", "4"]
 
 
-def _train(run_dir, iterations, *extra):
-    return main(["train", "--preset", "cpu", "--seed", "3", "--iterations", str(iterations), "--run-dir",
+def _train(run_dir, iterations, *extra, preset="cpu"):
+    return main(["train", "--preset", preset, "--seed", "3", "--iterations", str(iterations), "--run-dir",
                  str(run_dir), *TINY, *extra])
 
 
@@ -37,10 +37,11 @@ def test_train_smoke_writes_checkpoints_config_and_finite_metrics(tmp_path):
     assert not list(run.glob(".*.tmp")), "no temporary checkpoint files left behind"
 
 
-def test_resume_continues_exactly_like_an_uninterrupted_run(tmp_path):
+@pytest.mark.parametrize("preset", ["cpu", "cpu-start"])  # cpu-start: target filter, brace centre, start target
+def test_resume_continues_exactly_like_an_uninterrupted_run(tmp_path, preset):
     straight, split = tmp_path / "straight", tmp_path / "split"
-    assert _train(straight, 4) == 0
-    assert _train(split, 2) == 0
+    assert _train(straight, 4, preset=preset) == 0
+    assert _train(split, 2, preset=preset) == 0
     assert main(["train", "--resume", str(split), "--iterations", "4"]) == 0
     assert [r["iteration"] for r in _rows(split)] == [0, 1, 2, 3]
     steps = [r["env_steps"] for r in _rows(split)]
@@ -54,6 +55,9 @@ def test_resume_continues_exactly_like_an_uninterrupted_run(tmp_path):
             assert torch.equal(tensor, b[key][name]), f"{key}.{name} differs after resume"
     assert a["env_state"]["curriculum"] == b["env_state"]["curriculum"]
     assert torch.equal(a["env_state"]["sim_state"], b["env_state"]["sim_state"])
+    for key, value in a["env_state"].items():  # filter state, start targets, dwell windows: every buffer
+        if isinstance(value, torch.Tensor):
+            assert torch.equal(value, b["env_state"][key]), f"env_state.{key} differs after resume"
 
 
 def test_resume_applies_a_new_fixed_learning_rate(tmp_path):
