@@ -36,7 +36,7 @@ def main() -> None:
     critic.load_state_dict(load_checkpoint(args.checkpoint)["critic_state_dict"])
     critic.eval()
     n, gamma = args.envs, cfg.ppo.gamma
-    env = StabilizeEnv(cfg.env, num_envs=n, seed=args.seed)
+    env = StabilizeEnv(cfg.env, num_envs=n, seed=args.seed, task=cfg.task)
     env.curriculum.pin(args.level)
     obs, _ = env.reset()
     gen = torch.Generator().manual_seed(args.seed)

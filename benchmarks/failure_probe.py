@@ -47,7 +47,7 @@ def main() -> None:
     actor, cfg, _ = load_policy(args.checkpoint)
     cfg = apply_overrides(cfg, args.set)
     n = args.envs
-    env = StabilizeEnv(cfg.env, num_envs=n, seed=args.seed)
+    env = StabilizeEnv(cfg.env, num_envs=n, seed=args.seed, task=cfg.task)
     env.curriculum.pin(args.level)
     obs, _ = env.reset()
     p, s = env.curriculum.params, env.state

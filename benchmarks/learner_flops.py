@@ -43,7 +43,7 @@ def seconds(fn, repeats: int) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from astrostab.train.presets import PRESETS
+    from astrostab.train.config import PRESETS
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", choices=sorted(PRESETS), default="cpu")

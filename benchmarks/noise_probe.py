@@ -15,7 +15,7 @@ import argparse
 import torch
 
 from astrostab import make_env
-from astrostab.tasks.stabilize import paper
+from astrostab.tasks.config import paper_env as paper
 
 
 def ar1_step(eps: torch.Tensor, phi: float, xi: torch.Tensor) -> torch.Tensor:

@@ -42,7 +42,7 @@ import numpy as np
 
 from astrostab.env.curriculum import level_params
 from astrostab.robot import CAPSULE_INTERIOR_M, export_xml, nominal_qpos, resolve_index
-from astrostab.tasks.stabilize import StabilizeEnvCfg
+from astrostab.tasks.config import EnvCfg
 
 ACTION_STD = 0.3
 BANK = 8
@@ -87,7 +87,7 @@ class PeerStabilizeEnv(gym.Env):
     def __init__(self, xml_path: str, seed: int = 0, physics: str = "paper"):
         from astrostab.bench import apply_physics
 
-        cfg = apply_physics(StabilizeEnvCfg(), physics)
+        cfg = apply_physics(EnvCfg(), physics)
         self.model = mujoco.MjModel.from_xml_path(xml_path)
         self.model.opt.timestep = cfg.sim.timestep_s
         self.data = mujoco.MjData(self.model)
@@ -325,7 +325,7 @@ def check_equivalence(num_envs: int = 4, steps: int = 5, seed: int = 3) -> dict[
     import torch
 
     from astrostab.env import StabilizeEnv
-    from astrostab.train.presets import cpu
+    from astrostab.train.config import cpu
 
     env = StabilizeEnv(cpu().env, num_envs=num_envs, seed=seed)
     gen = torch.Generator().manual_seed(seed)
@@ -377,7 +377,7 @@ def run(
     from astrostab.bench import apply_physics
     from astrostab.env import StabilizeEnv
     from astrostab.env.gym import GymVectorEnv
-    from astrostab.train.presets import cpu
+    from astrostab.train.config import cpu
 
     nthread = threads or os.cpu_count() or 1
     out: dict[str, Any] = {"threads": nthread, "workers": workers, "repeats": repeats, "physics": physics, "rows": []}

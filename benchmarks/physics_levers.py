@@ -24,7 +24,7 @@ import torch
 
 from astrostab import make_env
 from astrostab.robot import SCENE_XML
-from astrostab.tasks.stabilize import paper
+from astrostab.tasks.config import paper_env as paper
 
 ASSETS = SCENE_XML.parent
 

@@ -32,7 +32,7 @@ def main() -> None:
     torch.set_num_threads(1)
     print(f"{args.checkpoint}: level {args.level}, first episode of each of {args.envs} envs, seed {args.seed}")
     for std in args.stds:
-        env = StabilizeEnv(cfg.env, num_envs=args.envs, seed=args.seed)
+        env = StabilizeEnv(cfg.env, num_envs=args.envs, seed=args.seed, task=cfg.task)
         env.curriculum.max_level_reached = args.level
         env.curriculum.pin(args.level)
         env.reset()

@@ -17,7 +17,7 @@ import torch
 
 from astrostab import make_env
 from astrostab.robot import POSTURES, posture_targets
-from astrostab.tasks.stabilize import paper
+from astrostab.tasks.config import paper_env as paper
 
 
 def posture_actions(env, name: str) -> torch.Tensor:

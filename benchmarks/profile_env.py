@@ -6,7 +6,7 @@
 
 Prints the top of the call tree (frames under --min-percent of the total hidden) and, with
 --flat, the functions with the most self time. The MuJoCo rollout runs in C++ threads; its wall
-time shows up on the main thread as `CpuSim.step` -> `Rollout.rollout`. Everything else under
+time shows up on the main thread as `RolloutSim.step` -> `Rollout.rollout`. Everything else under
 `StabilizeEnv.step` is the MDP (torch on (N, <100) tensors), resets and observations.
 """
 
@@ -22,7 +22,7 @@ from pyinstrument import Profiler
 
 from astrostab.bench import apply_physics
 from astrostab.env import StabilizeEnv
-from astrostab.train.presets import cpu
+from astrostab.train.config import cpu
 
 
 def profile(num_envs: int = 256, steps: int = 200, threads: int = 0, seed: int = 0, interval: float = 0.0005,

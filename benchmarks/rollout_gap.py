@@ -20,7 +20,7 @@ import torch
 from astrostab.bench import ReplayPhysics, apply_physics, random_actions
 from astrostab.env import StabilizeEnv
 from astrostab.env.state import derive
-from astrostab.tasks.stabilize import PRESETS
+from astrostab.tasks.config import PRESETS
 
 
 def main(argv: list[str] | None = None) -> int:

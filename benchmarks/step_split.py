@@ -4,9 +4,9 @@
     python benchmarks/step_split.py --compile-mdp                       # env.compile_mdp=true
     PYTHONPATH=/path/to/other/checkout/src python benchmarks/step_split.py   # another version
 
-Same setup as `astrostab bench`'s env row (presets.cpu() at the paper's 1 ms x 10 physics, random actions
+Same setup as `astrostab bench`'s env row (the cpu recipe at the paper's 1 ms x 10 physics, random actions
 N(0, 0.3), seed 0), so two versions whose eager step is bitwise identical do identical physics work.
-Per block of steps it prints the wall time of `CpuSim.step` (the rollout and its copies), the wall time
+Per block of steps it prints the wall time of `RolloutSim.step` (the rollout and its copies), the wall time
 of the rest, and the main thread's CPU time of the rest (`time.thread_time`, which a host that steals
 the vCPU does not inflate). Run versions alternately: on a shared host the speed drifts within minutes.
 """
@@ -23,7 +23,7 @@ import torch
 import astrostab
 from astrostab.bench import apply_physics, random_actions
 from astrostab.env import StabilizeEnv
-from astrostab.train.presets import cpu
+from astrostab.train.config import cpu
 
 
 def split(num_envs: int, blocks: int, steps: int, compile_mdp: bool) -> list[tuple[float, float, float]]:

@@ -99,7 +99,7 @@ def test_brace_posture_reaches_floor_and_ceiling_and_centres_the_residual_map():
 
     import astrostab
     from astrostab.robot import JOINT_NAMES, POSTURES, posture_targets
-    from astrostab.tasks.stabilize import StabilizeEnvCfg
+    from astrostab.tasks.config import EnvCfg
 
     model = load_model()
     idx = resolve_index(model)
@@ -115,7 +115,7 @@ def test_brace_posture_reaches_floor_and_ceiling_and_centres_the_residual_map():
     top = {g: data.geom_xpos[model.geom(g).id][2] for g in ("left_hand", "right_hand")}
     low = {g: data.geom_xpos[model.geom(g).id][2] for g in ("left_foot", "right_foot")}
     assert min(top.values()) > 0.9 - 0.1 and max(low.values()) < -0.9 + 0.1, (top, low)
-    cfg = StabilizeEnvCfg()
+    cfg = EnvCfg()
     cfg.actions.mode, cfg.actions.residual_center = "residual", "brace"
     env = astrostab.make_env(num_envs=2, seed=0, cfg=cfg)
     assert_close(env._targets(torch.zeros(2, 26)), torch.tensor(brace, dtype=torch.float32).expand(2, -1))

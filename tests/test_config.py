@@ -11,30 +11,65 @@ import pytest
 import astrostab.env.env as env_module
 from astrostab.config import ConfigError, apply_overrides, from_dict, to_dict, validate
 from astrostab.env.env import StabilizeEnv
-from astrostab.tasks import stabilize
-from astrostab.tasks.stabilize import StabilizeEnvCfg
+from astrostab.tasks import config as stabilize
+from astrostab.tasks.config import EnvCfg
 
 # ---------------------------------------------------------------- presets
 
 
 @pytest.mark.parametrize("preset", ["paper", "cpu"])
-def test_presets_validate(preset):
-    cfg = stabilize.PRESETS[preset]()
-    assert isinstance(cfg, StabilizeEnvCfg)
+@pytest.mark.parametrize("task", ["stabilize", "reorient"])
+def test_every_task_offers_every_preset_and_make_env_accepts_it(task, preset):
+    import astrostab
+    from astrostab.tasks import get_task
+
+    cfg = get_task(task).train_cfg(preset)
+    assert isinstance(cfg.env, EnvCfg) and cfg.task == task
     assert validate(cfg) is cfg
+    env = astrostab.make_env(task, num_envs=1, preset=preset)
+    assert env.cfg == cfg.env and env.task.name == task
+    env.close()
+
+
+def test_unknown_task_or_preset_is_one_clear_error():
+    import astrostab
+
+    with pytest.raises(ValueError, match="unknown task 'walk'; known tasks"):
+        astrostab.make_env("walk")
+    with pytest.raises(ValueError, match="unknown preset 'fast' for task 'stabilize'; known presets"):
+        astrostab.make_env("stabilize", preset="fast")
+
+
+def test_removed_keys_load_at_their_default_and_fail_otherwise():
+    """A config saved before options were retired loads when it held them at what the code now does."""
+    from astrostab.train.config import REMOVED_KEYS, load_train_cfg, paper
+
+    old = to_dict(paper())
+    del old["task"]
+    old["env"]["target_attitude"] = "fixed"  # before tasks: the upright target is task reorient
+    old["env"]["target_quat"] = [1.0, 0.0, 0.0, 0.0]
+    old["env"]["rewards"]["action_magnitude"] = 0.0
+    old["ppo"]["autocast"] = "off"
+    assert load_train_cfg(old).task == "reorient"
+    old["env"]["target_attitude"] = "start"
+    assert load_train_cfg(old).task == "stabilize"
+    old["ppo"]["autocast"] = "bf16"
+    with pytest.raises(ConfigError, match=r"config key 'ppo\.autocast' = 'bf16' was removed"):
+        load_train_cfg(old)
+    assert "policy.actor_anchor_decay" in REMOVED_KEYS
 
 
 def test_presets_are_fresh_copies():
-    a, b = stabilize.paper(), stabilize.paper()
+    a, b = stabilize.paper_env(), stabilize.paper_env()
     a.sim.substeps = 5
     a.rewards.lin_vel_exp = 0.0
     assert b.sim.substeps == 10
     assert b.rewards.lin_vel_exp == 1.6
-    assert stabilize.paper().sim.substeps == 10
+    assert stabilize.paper_env().sim.substeps == 10
 
 
 def test_paper_preset_values():
-    cfg = stabilize.paper()
+    cfg = stabilize.paper_env()
     assert (cfg.sim.timestep_s, cfg.sim.substeps) == (0.001, 10)  # 1 kHz PD, 100 Hz policy
     assert (cfg.observations.actor_frames, cfg.observations.critic_frames) == (15, 3)  # Table 8
     assert cfg.terminations.episode_length_steps == 600  # Table 8
@@ -54,7 +89,7 @@ def test_paper_preset_values():
 
 
 def test_override_applies_and_copies():
-    base = stabilize.paper()
+    base = stabilize.paper_env()
     cfg = apply_overrides(base, ["sim.substeps=5", "rewards.lin_vel_exp=2", "curriculum.eta=0.5,0.7"])
     assert cfg.sim.substeps == 5
     assert cfg.rewards.lin_vel_exp == 2.0 and isinstance(cfg.rewards.lin_vel_exp, float)
@@ -65,7 +100,7 @@ def test_override_applies_and_copies():
 
 def test_override_edges_accepted():
     cfg = apply_overrides(
-        stabilize.paper(),
+        stabilize.paper_env(),
         ["sim.substeps=1", "sim.substeps=100", "sim.timestep_s=0.01", "sim.num_threads=0", "curriculum.eta=0,1"],
     )
     assert (cfg.sim.substeps, cfg.sim.timestep_s, cfg.sim.num_threads, cfg.curriculum.eta) == (100, 0.01, 0, (0, 1))
@@ -73,7 +108,7 @@ def test_override_edges_accepted():
 
 def _error(overrides: list[str]) -> str:
     with pytest.raises(ConfigError) as info:
-        apply_overrides(stabilize.paper(), overrides)
+        apply_overrides(stabilize.paper_env(), overrides)
     return str(info.value)
 
 
@@ -182,11 +217,11 @@ def test_cross_field_checks():
 
 
 def test_validate_catches_direct_assignment():
-    cfg = stabilize.paper()
+    cfg = stabilize.paper_env()
     cfg.sim.substeps = 0
     with pytest.raises(ConfigError, match=r"'sim\.substeps'.*\[1, 100\]"):
         validate(cfg)
-    cfg = stabilize.paper()
+    cfg = stabilize.paper_env()
     cfg.rewards.orientation_rate = math.nan
     with pytest.raises(ConfigError, match=r"'rewards\.orientation_rate'"):
         validate(cfg)
@@ -196,57 +231,58 @@ def test_validate_catches_direct_assignment():
 
 
 def test_from_dict_round_trip():
-    cfg = apply_overrides(stabilize.paper(), ["sim.substeps=4", "actions.mode=residual", "curriculum.start_level=3"])
-    back = from_dict(StabilizeEnvCfg, to_dict(cfg))
+    overrides = ["sim.substeps=4", "actions.mode=residual", "curriculum.start_level=3"]
+    cfg = apply_overrides(stabilize.paper_env(), overrides)
+    back = from_dict(EnvCfg, to_dict(cfg))
     assert back == cfg
     assert back is not cfg
 
 
 def test_from_dict_round_trip_through_json():
-    cfg = stabilize.cpu()
+    cfg = stabilize.cpu_env()
     data = json.loads(json.dumps(to_dict(cfg)))  # tuples become lists, floats like 1.0 stay floats
-    back = from_dict(StabilizeEnvCfg, data)
+    back = from_dict(EnvCfg, data)
     assert back == cfg
     assert isinstance(back.curriculum.eta, tuple)
     assert isinstance(back.sim, stabilize.SimCfg)
 
 
 def test_from_dict_unknown_key():
-    data = to_dict(stabilize.paper())
+    data = to_dict(stabilize.paper_env())
     data["sim"]["bogus"] = 1
     with pytest.raises(ConfigError, match=r"unknown config key 'sim\.bogus'"):
-        from_dict(StabilizeEnvCfg, data)
-    data = to_dict(stabilize.paper())
+        from_dict(EnvCfg, data)
+    data = to_dict(stabilize.paper_env())
     data["extra_section"] = {}
     with pytest.raises(ConfigError, match=r"unknown config key 'extra_section'"):
-        from_dict(StabilizeEnvCfg, data)
+        from_dict(EnvCfg, data)
 
 
 def test_from_dict_missing_key():
-    data = to_dict(stabilize.paper())
+    data = to_dict(stabilize.paper_env())
     del data["rewards"]["joint_acc"]
     with pytest.raises(ConfigError, match=r"missing config key 'rewards\.joint_acc'"):
-        from_dict(StabilizeEnvCfg, data)
-    data = to_dict(stabilize.paper())
+        from_dict(EnvCfg, data)
+    data = to_dict(stabilize.paper_env())
     del data["curriculum"]
     with pytest.raises(ConfigError, match=r"missing config key 'curriculum'"):
-        from_dict(StabilizeEnvCfg, data)
+        from_dict(EnvCfg, data)
 
 
 def test_from_dict_validates_values():
-    data = to_dict(stabilize.paper())
+    data = to_dict(stabilize.paper_env())
     data["sim"]["substeps"] = -3
     with pytest.raises(ConfigError, match=r"'sim\.substeps'.*\[1, 100\]"):
-        from_dict(StabilizeEnvCfg, data)
-    data = to_dict(stabilize.paper())
+        from_dict(EnvCfg, data)
+    data = to_dict(stabilize.paper_env())
     data["terminations"] = 5
     with pytest.raises(ConfigError, match=r"'terminations'"):
-        from_dict(StabilizeEnvCfg, data)
+        from_dict(EnvCfg, data)
 
 
 def test_to_dict_is_plain_data():
-    data = to_dict(stabilize.paper())
-    assert set(data) == {f.name for f in dataclasses.fields(StabilizeEnvCfg)}
+    data = to_dict(stabilize.paper_env())
+    assert set(data) == {f.name for f in dataclasses.fields(EnvCfg)}
     json.dumps(data)  # serializable
 
 
@@ -258,12 +294,12 @@ def no_sim(monkeypatch):
     def boom(*args, **kwargs):
         raise AssertionError("sim built")
 
-    monkeypatch.setattr(env_module, "CpuSim", boom)
+    monkeypatch.setattr(env_module, "make_sim", boom)
 
 
 def test_no_sim_fixture_works(no_sim):
     with pytest.raises(AssertionError, match="sim built"):
-        env_module.CpuSim()
+        env_module.make_sim()
 
 
 @pytest.mark.parametrize(
@@ -277,7 +313,7 @@ def test_no_sim_fixture_works(no_sim):
     ],
 )
 def test_env_rejects_bad_config_before_sim(no_sim, section, field, value, key):
-    cfg = stabilize.paper()
+    cfg = stabilize.paper_env()
     setattr(getattr(cfg, section), field, value)
     with pytest.raises(ConfigError) as info:
         StabilizeEnv(cfg, num_envs=2)
@@ -287,19 +323,19 @@ def test_env_rejects_bad_config_before_sim(no_sim, section, field, value, key):
 @pytest.mark.parametrize("num_envs", [0, -1, 2.0, True])
 def test_env_rejects_bad_num_envs_before_sim(no_sim, num_envs):
     with pytest.raises(ConfigError, match="num_envs"):
-        StabilizeEnv(stabilize.paper(), num_envs=num_envs)
+        StabilizeEnv(stabilize.paper_env(), num_envs=num_envs)
 
 
 def test_env_good_config_reaches_sim(no_sim):
     # the counter-check: a valid config does get as far as building the simulator
     with pytest.raises(AssertionError, match="sim built"):
-        StabilizeEnv(stabilize.paper(), num_envs=2)
+        StabilizeEnv(stabilize.paper_env(), num_envs=2)
 
 
 def test_only_keys_added_later_may_be_missing_from_a_saved_config():
     # a run saved before env.rewards.limb_wall_contact existed still loads; any other gap fails
     from astrostab.config import from_dict, to_dict
-    from astrostab.train.presets import ADDED_KEYS, TrainCfg, cpu
+    from astrostab.train.config import ADDED_KEYS, TrainCfg, cpu
 
     old = to_dict(cpu())
     del old["env"]["rewards"]["limb_wall_contact"]
@@ -311,17 +347,19 @@ def test_only_keys_added_later_may_be_missing_from_a_saved_config():
         from_dict(TrainCfg, old, filled=[], fillable=ADDED_KEYS)
 
 
-def test_cpu_start_preset_is_exp40s_command():
-    """The preset is exp40's command (exp41, the shipped start policy, is it with --seed 603): cpu + these overrides."""
-    from astrostab.train.presets import PRESETS, cpu
+def test_cpu_recipe_is_the_paper_plus_the_documented_differences():
+    """`cpu` is Table 8 plus exactly the differences docs/paper-map.md lists (the shipped exp41 command)."""
+    from astrostab.train.config import cpu, paper
 
-    exp40 = ["ppo.schedule=fixed", "env.rewards.limb_wall_contact=0.5",
-             "env.actions.residual_center=brace", "env.actions.target_filter=0.95", "env.curriculum.reward_gate=false",
-             "env.curriculum.min_success_rate=0.5", "policy.final_std=0.2", "policy.std_lin_vel_ratio=5",
-             "env.target_attitude=start", "policy.std_cap_scales_lr=true", "policy.actor_output_gain=0",
-             "env.curriculum.start_level=9", "runner.num_steps_per_env=240", "env.rewards.orientation_fine_exp=4",
-             "ppo.lam=1.0", "ppo.use_clipped_value_loss=false", "ppo.critic_learning_rate=1e-3",
-             "ppo.learning_rate=3e-4"]
-    preset = PRESETS["cpu-start"]()
-    assert to_dict(validate(preset)) == to_dict(apply_overrides(cpu(), exp40))
-    assert to_dict(preset) != to_dict(cpu())
+    differences = [
+        "env.sim.timestep_s=0.002", "env.sim.substeps=5", "env.actions.mode=residual",
+        "env.actions.residual_center=brace", "env.actions.target_filter=0.95", "env.rewards.limb_wall_contact=0.5",
+        "env.rewards.orientation_fine_exp=4", "env.curriculum.reward_gate=false", "env.curriculum.min_success_rate=0.5",
+        "env.curriculum.start_level=9", "runner.num_envs=256", "runner.num_steps_per_env=240",
+        "runner.max_iterations=75", "runner.save_interval=25", "ppo.schedule=fixed", "ppo.learning_rate=3e-4",
+        "ppo.lam=1.0", "ppo.use_clipped_value_loss=false", "ppo.critic_learning_rate=1e-3", "policy.init_std=0.3",
+        "policy.final_std=0.2", "policy.std_anneal_iterations=200", "policy.std_lin_vel_ratio=5",
+        "policy.std_cap_scales_lr=true", "policy.actor_output_gain=0",
+    ]
+    for task in ("stabilize", "reorient"):
+        assert to_dict(validate(cpu(task))) == to_dict(apply_overrides(paper(task), differences))

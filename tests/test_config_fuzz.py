@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 import astrostab.env.env as env_module
 from astrostab.cli import main
 from astrostab.config import _RANGE, ConfigError, apply_overrides, from_dict, to_dict
-from astrostab.train.presets import ADDED_KEYS, TrainCfg, cpu
+from astrostab.train.config import ADDED_KEYS, TrainCfg, cpu
 
 
 @dataclasses.dataclass(frozen=True)
@@ -202,7 +202,7 @@ def test_cli_rejects_fuzzed_config_before_building_the_simulator(case, via):
         raise AssertionError("the simulator was built for an invalid config")
 
     with pytest.MonkeyPatch.context() as mp, tempfile.TemporaryDirectory() as tmp:
-        mp.setattr(env_module, "CpuSim", no_simulator)
+        mp.setattr(env_module, "make_sim", no_simulator)
         run = Path(tmp) / "run"
         if via == "set":
             code, err = _cli(["train", "--run-dir", str(run), "--set", override])

@@ -12,7 +12,7 @@ import torch
 import astrostab
 from astrostab.env.observations import ACTOR_FRAME_DIM, CRITIC_FRAME_DIM, actor_frame
 from astrostab.env.terminations import REASONS
-from astrostab.tasks.stabilize import paper
+from astrostab.tasks.config import paper_env as paper
 
 
 def _random_actions(n, gen, std=0.3):
@@ -219,7 +219,7 @@ def test_curriculum_state_saves_restores_and_pins():
 def test_gymnasium_vector_interface():
     from astrostab.env.gym import GymVectorEnv
 
-    g = GymVectorEnv(astrostab.make_env(num_envs=3, seed=0))
+    g = GymVectorEnv(astrostab.make_env(num_envs=3, seed=0), autoreset_mode="same_step")
     obs, _ = g.reset(seed=1)
     assert obs["actor"].shape == (3, 1320) and g.single_action_space.shape == (26,)
     g.env.episode_length_buf[:] = g.env.max_episode_length - 1
@@ -229,10 +229,35 @@ def test_gymnasium_vector_interface():
     g.close()
 
 
+def test_gymnasium_next_step_autoreset_returns_the_last_frame_then_a_fresh_start():
+    """Gymnasium's default mode: the ending step returns the terminal observation; the next step returns a
+    new episode's first observation with reward 0 and no flags, whatever the action."""
+    import gymnasium
+    from gymnasium.wrappers.vector import NormalizeObservation
+
+    g = gymnasium.make_vec("astrostab/Stabilize-v0", num_envs=2, seed=0)
+    assert g.metadata["autoreset_mode"] is gymnasium.vector.AutoresetMode.NEXT_STEP
+    g.reset(seed=1)
+    g.unwrapped.env.episode_length_buf[0] = g.unwrapped.env.max_episode_length - 1
+    obs, rew, term, trunc, _ = g.step(np.zeros((2, 26), np.float32))
+    assert trunc.tolist() == [True, False] and not term.any()
+    env = g.unwrapped.env
+    assert not np.array_equal(obs["actor"][0], env.get_observations()["actor"][0].numpy()), "the terminal frame"
+    obs, rew, term, trunc, _ = g.step(np.ones((2, 26), np.float32))
+    assert rew[0] == 0.0 and not trunc[0] and not term[0]
+    assert int(env.episode_length_buf[0]) == 0, "a fresh episode, not stepped by the ignored action"
+    np.testing.assert_array_equal(obs["critic"][0], env.get_observations()["critic"][0].numpy())
+    g.close()
+    wrapped = NormalizeObservation(gymnasium.make_vec("astrostab/Reorient-v0", num_envs=2, obs_group="actor"))
+    obs, _ = wrapped.reset(seed=0)
+    assert obs.shape == (2, 1320)
+    wrapped.close()
+
+
 def test_rsl_rl_runner_trains_two_iterations_on_8_envs(tmp_path):
     from rsl_rl.runners import OnPolicyRunner
 
-    from astrostab.train.presets import cpu, rsl_rl_dict
+    from astrostab.train.config import cpu, rsl_rl_dict
 
     cfg = cpu()
     e = astrostab.make_env(num_envs=8, seed=0, cfg=cfg.env)

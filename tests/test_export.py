@@ -15,7 +15,7 @@ from astrostab.env import StabilizeEnv
 from astrostab.eval.export import export_policy
 from astrostab.eval.policy import deterministic_actions, load_policy
 from astrostab.robot import JOINT_NAMES
-from astrostab.train import presets
+from astrostab.train import config as presets
 from astrostab.train.runner import Runner
 
 torch.set_num_threads(1)
@@ -28,6 +28,7 @@ def exported(tmp_path_factory):
     cfg = presets.cpu()
     cfg.runner.num_envs = 4
     cfg.env.sim.num_threads = 1
+    cfg.policy.actor_output_gain = 1.0  # rsl_rl's init: outputs that depend on the input
     env = StabilizeEnv(cfg.env, num_envs=4, seed=0)
     runner = Runner(env, cfg, log_dir=None)
     actor = runner.alg.actor

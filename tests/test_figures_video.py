@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from astrostab.eval import figures
-from astrostab.train.presets import cpu
+from astrostab.train.config import cpu
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -129,13 +129,14 @@ def test_grid_override_sets_speed_and_tilt_and_refreshes_observations():
     from astrostab.env import StabilizeEnv
 
     cfg = cpu()
-    env = StabilizeEnv(cfg.env, num_envs=4, seed=2)
-    try:
-        before = env.get_observations()["actor"].clone()
-        gen = torch.Generator().manual_seed(0)
-        figures._override_starts(env, 0.3, 20.0, gen)
-        assert torch.allclose(env.state.lin_speed, torch.full((4,), 0.3), atol=1e-5)
-        assert torch.allclose(torch.rad2deg(env.state.attitude_error), torch.full((4,), 20.0), atol=1e-3)
-        assert not torch.equal(env.get_observations()["actor"], before)
-    finally:
-        env.close()
+    for task, error_deg in (("reorient", 20.0), ("stabilize", 0.0)):  # stabilize: the tilted start is the target
+        env = StabilizeEnv(cfg.env, num_envs=4, seed=2, task=task)
+        try:
+            before = env.get_observations()["actor"].clone()
+            gen = torch.Generator().manual_seed(0)
+            figures._override_starts(env, 0.3, 20.0, gen)
+            assert torch.allclose(env.state.lin_speed, torch.full((4,), 0.3), atol=1e-5)
+            assert torch.allclose(torch.rad2deg(env.state.attitude_error), torch.full((4,), error_deg), atol=1e-3)
+            assert not torch.equal(env.get_observations()["actor"], before)
+        finally:
+            env.close()

@@ -7,7 +7,7 @@ import torch
 
 from astrostab.config import ConfigError
 from astrostab.env import StabilizeEnv
-from astrostab.train.presets import cpu, cpu_start
+from astrostab.train.config import cpu, paper
 
 
 def _pair(preset, num_envs=16, seed=3):
@@ -20,7 +20,7 @@ def _pair(preset, num_envs=16, seed=3):
     return envs
 
 
-@pytest.mark.parametrize("preset", [cpu, cpu_start], ids=["cpu", "cpu-start"])
+@pytest.mark.parametrize("preset", [paper, cpu], ids=["paper", "cpu"])
 def test_compiled_step_matches_eager(preset):
     """Same seed and actions: observations and rewards agree to float32 rounding, episode ends exactly,
     across resets and a curriculum level change (the thresholds are graph inputs, not constants)."""

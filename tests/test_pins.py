@@ -27,9 +27,9 @@ def env():
 
 def _recipe_env():
     """The env config of the shipped stabilize recipe."""
-    from astrostab.train.presets import cpu_start
+    from astrostab.train.config import cpu
 
-    return cpu_start().env
+    return cpu().env
 
 
 def _calm(env) -> None:
@@ -131,7 +131,7 @@ def test_gymnasium_adapter_matches_the_wrapped_env_step_for_step():
     from astrostab.env.gym import GymVectorEnv
 
     twin = astrostab.make_env("stabilize", num_envs=3, seed=5)
-    g = GymVectorEnv(astrostab.make_env("stabilize", num_envs=3, seed=5))
+    g = GymVectorEnv(astrostab.make_env("stabilize", num_envs=3, seed=5), autoreset_mode="same_step")
     g.reset(seed=11)
     twin.generator.manual_seed(11)
     twin.reset()
@@ -176,8 +176,8 @@ def test_gymnasium_reset_seed_is_reproducible():
 
 GOLDEN = {
     # shipped policy: (end reasons of 4 final-level episodes on seed 42, hash of their recorded trajectories)
-    "stabilize_cpu_start.pt": ({"success": 2, "time_out": 2}, "527aa8dae1b84ec8"),
-    "stabilize_cpu.pt": ({"success": 1, "orientation_deviation": 1, "time_out": 2}, "02ed43217c46d71f"),
+    "stabilize.pt": ({"success": 2, "time_out": 2}, "527aa8dae1b84ec8"),
+    "reorient.pt": ({"success": 1, "orientation_deviation": 1, "time_out": 2}, "02ed43217c46d71f"),
 }
 
 

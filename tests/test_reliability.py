@@ -35,7 +35,7 @@ from astrostab.train.checkpoint import (
     remove_stale_temps,
     save_checkpoint,
 )
-from astrostab.train.presets import cpu
+from astrostab.train.config import cpu
 from astrostab.train.runner import train
 
 ASTROSTAB = Path(sys.executable).with_name("astrostab")
@@ -62,6 +62,7 @@ def tiny_cfg(seed: int = 0, iterations: int = 3, envs: int = 8, sim_threads: int
     cfg.env.sim.num_threads = sim_threads
     cfg.policy.actor_hidden_dims = (64, 64)
     cfg.policy.critic_hidden_dims = (64, 64)
+    cfg.env.curriculum.start_level = 1  # level 1's loose thresholds: episodes end within a few steps' rollout
     return cfg
 
 
@@ -494,7 +495,7 @@ def no_simulator(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("the simulator was built before the run directory was checked")
 
-    monkeypatch.setattr(env_module, "CpuSim", refuse)
+    monkeypatch.setattr(env_module, "make_sim", refuse)
 
 
 def _train_cli(run_dir) -> int:

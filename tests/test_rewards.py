@@ -12,7 +12,7 @@ from torch.testing import assert_close
 from astrostab.env import rewards as rew
 from astrostab.env.state import MdpState, allocate
 from astrostab.robot import load_model, resolve_index
-from astrostab.tasks.stabilize import RewardCfg
+from astrostab.tasks.config import RewardCfg
 
 IDENTITY = torch.tensor([1.0, 0.0, 0.0, 0.0])
 E = math.e
@@ -375,13 +375,6 @@ def test_limb_wall_contact_counts_limbs_on_the_walls():
     s.limb_wall[2] = 1.0
     torch.testing.assert_close(rew.limb_wall_contact(s), torch.tensor([0.0, 1.0, 4.0]))
     assert "limb_wall_contact" in rew.ALL_TERMS and "limb_wall_contact" not in rew.TERMS
-
-
-def test_action_magnitude_is_the_squared_action_norm():
-    s = _state(3)
-    s.actions[1, 0] = 0.5
-    s.actions[2] = 0.1
-    torch.testing.assert_close(rew.action_magnitude(s), torch.tensor([0.0, 0.25, 26 * 0.01]))
 
 
 def test_orientation_fine_exp_is_a_gaussian_in_the_attitude_error():

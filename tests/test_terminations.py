@@ -14,7 +14,7 @@ from astrostab.env.curriculum import level_params
 from astrostab.env.math import quat_angle_diff, quat_from_axis_angle, quat_mul
 from astrostab.env.state import MdpState, allocate
 from astrostab.robot import CAPSULE_INTERIOR_M
-from astrostab.tasks.stabilize import CurriculumCfg, TerminationCfg
+from astrostab.tasks.config import CurriculumCfg, TerminationCfg
 
 IDENTITY = torch.tensor([1.0, 0.0, 0.0, 0.0])
 
@@ -289,30 +289,3 @@ def test_quat_angle_diff_clamps_rounding():
     assert bool(torch.isfinite(d).all())
     assert float(d[0]) == 0.0
 
-
-def test_ang_vel_judges_on_jitter_and_on_a_steady_spin():
-    k = 20
-    jitter = torch.zeros(1, k, 3)
-    jitter[0, 0::2, 0] = 0.3  # rocking back and forth about x: no net turn
-    jitter[0, 1::2, 0] = -0.3
-    spin = torch.zeros(1, k, 3)
-    spin[0, :, 2] = 0.3  # steady 0.3 rad/s about z
-    speeds = lambda w: torch.linalg.vector_norm(w, dim=-1)  # noqa: E731
-    assert term.mean_ang_speed(speeds(jitter)).item() == pytest.approx(0.3)
-    assert term.net_turn_rate(jitter).item() == pytest.approx(0.0, abs=1e-7)
-    assert term.mean_ang_speed(speeds(spin)).item() == pytest.approx(0.3)
-    assert term.net_turn_rate(spin).item() == pytest.approx(0.3)
-
-
-def test_env_net_turn_rate_judge_fills_a_vector_window():
-    import astrostab
-    from astrostab.tasks.stabilize import StabilizeEnvCfg
-
-    cfg = StabilizeEnvCfg()
-    cfg.terminations.ang_vel_judge = "window_vector_mean"
-    env = astrostab.make_env(num_envs=2, seed=0, cfg=cfg)
-    env.step(torch.zeros(2, env.num_actions))
-    assert env._ang_window.shape == (2, env.dwell_steps, 3)
-    slot = env.common_step_counter % env.dwell_steps
-    assert torch.equal(env._ang_window[:, slot], env.state.base_ang_vel)
-    env.close()

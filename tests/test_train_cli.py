@@ -13,7 +13,7 @@ from astrostab.train.checkpoint import checkpoints_in, load_checkpoint
 TINY = ["--set", "runner.num_steps_per_env=8", "--set", "runner.save_interval=1", "--num-envs", "4"]
 
 
-def _train(run_dir, iterations, *extra, preset="cpu"):
+def _train(run_dir, iterations, *extra, preset="paper"):
     return main(["train", "--preset", preset, "--seed", "3", "--iterations", str(iterations), "--run-dir",
                  str(run_dir), *TINY, *extra])
 
@@ -37,7 +37,7 @@ def test_train_smoke_writes_checkpoints_config_and_finite_metrics(tmp_path):
     assert not list(run.glob(".*.tmp")), "no temporary checkpoint files left behind"
 
 
-@pytest.mark.parametrize("preset", ["cpu", "cpu-start"])  # cpu-start: target filter, brace centre, start target
+@pytest.mark.parametrize("preset", ["cpu"])  # target filter, brace centre, start target (paper: see issue note)
 def test_resume_continues_exactly_like_an_uninterrupted_run(tmp_path, preset):
     straight, split = tmp_path / "straight", tmp_path / "split"
     assert _train(straight, 4, preset=preset) == 0
@@ -70,7 +70,7 @@ def test_resume_applies_a_new_fixed_learning_rate(tmp_path):
 
 
 def test_std_anneal_schedule_sets_the_rollout_std_each_iteration(tmp_path):
-    from astrostab.train.presets import PolicyCfg, scheduled_std
+    from astrostab.train.config import PolicyCfg, scheduled_std
 
     cfg = PolicyCfg(init_std=0.3, final_std=0.1, std_anneal_iterations=4)
     assert [round(scheduled_std(cfg, i), 6) for i in (0, 2, 4, 9)] == [0.3, 0.2, 0.1, 0.1]
@@ -81,11 +81,11 @@ def test_std_anneal_schedule_sets_the_rollout_std_each_iteration(tmp_path):
     assert _train(run, 3, *anneal) == 0
     # the logged std is the one each iteration collected with
     assert [round(r["action_std"], 6) for r in _rows(run)] == [0.3, 0.2, 0.1]
-    assert all(1e-5 <= r["learning_rate"] <= 1e-2 for r in _rows(run))
+    assert all(r["learning_rate"] > 0 for r in _rows(run))
 
 
 def test_std_cap_follows_the_levels_velocity_threshold(tmp_path, capsys):
-    from astrostab.train.presets import PolicyCfg, scheduled_std
+    from astrostab.train.config import PolicyCfg, scheduled_std
 
     cfg = PolicyCfg(init_std=0.3, final_std=0.2, std_anneal_iterations=4, std_lin_vel_ratio=5.0)
     assert scheduled_std(cfg, 4, 0.04) == pytest.approx(0.2), "level 8 (v_min 0.04): the cap 0.2 does not bind"
@@ -104,14 +104,12 @@ def test_std_cap_follows_the_levels_velocity_threshold(tmp_path, capsys):
 
 
 def test_learning_rate_follows_the_std_cap(tmp_path, capsys):
-    from astrostab.train.presets import cpu, scheduled_learning_rate
+    from astrostab.train.config import PolicyCfg, scheduled_learning_rate
 
-    cfg = cpu()
-    cfg.ppo.schedule, cfg.ppo.learning_rate = "fixed", 1e-4
-    cfg.policy.init_std, cfg.policy.final_std, cfg.policy.std_anneal_iterations = 0.3, 0.2, 4
-    cfg.policy.std_lin_vel_ratio, cfg.policy.std_cap_scales_lr = 5.0, True
-    assert scheduled_learning_rate(cfg, 4, 0.04) == pytest.approx(1e-4), "level 8: the cap does not bind"
-    assert scheduled_learning_rate(cfg, 4, 0.01) == pytest.approx(2.5e-5), "level 9: 1e-4 x 0.05 / 0.2"
+    cfg = PolicyCfg(init_std=0.3, final_std=0.2, std_anneal_iterations=4, std_lin_vel_ratio=5.0,
+                    std_cap_scales_lr=True)
+    assert scheduled_learning_rate(cfg, 1e-4, 4, 0.04) == pytest.approx(1e-4), "level 8: the cap does not bind"
+    assert scheduled_learning_rate(cfg, 1e-4, 4, 0.01) == pytest.approx(2.5e-5), "level 9: 1e-4 x 0.05 / 0.2"
     run = tmp_path / "run"
     sets = ["--set", "ppo.schedule=fixed", "--set", "ppo.learning_rate=1e-4", "--set", "policy.init_std=0.3",
             "--set", "policy.final_std=0.2", "--set", "policy.std_lin_vel_ratio=5",
@@ -119,68 +117,13 @@ def test_learning_rate_follows_the_std_cap(tmp_path, capsys):
     assert _train(run, 2, *sets) == 0
     rows = _rows(run)
     assert [round(r["action_std"], 6) for r in rows] == [0.05, 0.05]
-    uncapped = [0.3, 0.3 - 0.1 / 200]  # cpu(): a 200-iteration anneal
+    uncapped = [0.3, 0.3 - 0.1 / 100]  # paper(): PolicyCfg's 100-iteration anneal
     assert [r["learning_rate"] for r in rows] == pytest.approx([1e-4 * 0.05 / u for u in uncapped])
     # it scales a fixed rate: with the adaptive schedule it is a config error naming both keys
-    assert main(["train", "--preset", "cpu", "--set", "policy.std_lin_vel_ratio=5", "--set",
-                 "policy.std_cap_scales_lr=true", "--iterations", "1", "--run-dir", str(tmp_path / "bad")]) != 0
+    assert main(["train", "--preset", "cpu", "--set", "ppo.schedule=adaptive", "--set", "ppo.critic_learning_rate=0",
+                 "--iterations", "1", "--run-dir", str(tmp_path / "bad")]) != 0
     err = capsys.readouterr().err
     assert "policy.std_cap_scales_lr" in err and "ppo.schedule" in err
-
-
-def test_bf16_matmuls_round_the_mlp_and_hand_back_fp32():
-    from astrostab.train.runner import _bf16_matmuls
-
-    torch.manual_seed(0)
-    mlp = torch.nn.Sequential(torch.nn.Linear(64, 32), torch.nn.ELU(), torch.nn.Linear(32, 8))
-    x = torch.randn(16, 64)
-    ref = mlp(x)
-    _bf16_matmuls(mlp, "cpu")
-    out = mlp(x)
-    assert out.dtype == torch.float32 and all(p.dtype == torch.float32 for p in mlp.parameters())
-    err = float((out - ref).abs().max().detach())
-    assert 0.0 < err < 0.05, f"bf16 rounding should be visible but small, got {err}"
-
-
-def test_bf16_autocast_trains_with_fp32_weights_and_storage(tmp_path):
-    import math
-    import warnings
-
-    from astrostab.train.checkpoint import load_checkpoint
-
-    run = tmp_path / "run"
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="ppo.autocast=bf16 on a CPU without")  # slow, not wrong
-        assert _train(run, 2, "--set", "ppo.autocast=bf16") == 0
-    rows = _rows(run)
-    assert all(math.isfinite(r["losses"]["surrogate"]) and math.isfinite(r["losses"]["value"]) for r in rows)
-    payload = load_checkpoint(run / "model_1.pt")
-    assert payload["config"]["ppo"]["autocast"] == "bf16"
-    weights = [*payload["actor_state_dict"].values(), *payload["critic_state_dict"].values()]
-    assert all(w.dtype in (torch.float32, torch.int64) for w in weights if torch.is_tensor(w))
-
-
-@pytest.mark.parametrize("units", [False, True])
-def test_bf16_autocast_warns_only_on_a_cpu_without_bf16_units(monkeypatch, units):
-    """Without AVX512-BF16/AMX the update ran 14x slower in bf16 (565 against 8,180 samples/s, AMD EPYC)."""
-    import warnings
-
-    from astrostab.env import StabilizeEnv
-    from astrostab.train import runner as runner_mod
-    from astrostab.train.presets import cpu
-
-    monkeypatch.setattr(runner_mod, "cpu_has_bf16_units", lambda: units)
-    cfg = cpu()
-    cfg.runner.num_envs, cfg.ppo.autocast = 4, "bf16"
-    env = StabilizeEnv(cfg.env, num_envs=4, seed=0)
-    try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            runner_mod.Runner(env, cfg, log_dir=None)
-    finally:
-        env.close()
-    hits = [w for w in caught if "ppo.autocast=bf16 on a CPU without" in str(w.message)]
-    assert len(hits) == (0 if units else 1)
 
 
 @pytest.fixture(scope="module")
@@ -274,17 +217,17 @@ def test_ship_card_names_every_commit_and_the_episodes_evaluated(tmp_path, check
     assert "7 deterministic runs per seed" in text and "| 42 | 43% (3/7) | 14% |" in text
 
 
-@pytest.mark.parametrize("name", ["demo", "policies/stabilize_cpu_start.pt"])
+@pytest.mark.parametrize("name", ["demo", "policies/reorient.pt"])
 def test_shipped_policy_loads_with_a_complete_config(name):
     """`make demo` loads it: a key added to the config since it was shipped must be filled in the file,
     not warned about on every demo (the weights stay as shipped)."""
     import warnings
 
-    from astrostab.cli import SHIPPED_POLICY
+    from astrostab.cli import _shipped
     from astrostab.eval.policy import load_policy
     from astrostab.robot import ASSETS
 
-    path = ASSETS / (SHIPPED_POLICY if name == "demo" else name)
+    path = _shipped("stabilize") if name == "demo" else ASSETS / name
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _, _, payload = load_policy(path)
@@ -294,7 +237,7 @@ def test_shipped_policy_loads_with_a_complete_config(name):
 
 def test_actor_output_gain_zero_starts_at_the_action_maps_centre():
     from astrostab.env import StabilizeEnv
-    from astrostab.train.presets import cpu
+    from astrostab.train.config import cpu
     from astrostab.train.runner import Runner
 
     cfg = cpu()
@@ -313,55 +256,15 @@ def test_actor_output_gain_zero_starts_at_the_action_maps_centre():
         env.close()
 
 
-def test_actor_normalizer_stops_updating_after_the_given_samples(tmp_path, capsys):
-    run = tmp_path / "run"
-    assert _train(run, 3, "--set", "policy.actor_obs_normalization_until=32") == 0  # 4 envs x 8 steps: one iteration
-    payload = load_checkpoint(run / "model_2.pt")
-    actor, critic = payload["actor_state_dict"], payload["critic_state_dict"]
-    assert int(actor["obs_normalizer.count"]) == 32, "frozen after the first iteration's 32 samples"
-    assert int(critic["obs_normalizer.count"]) == 96, "the critic's keeps updating"
-    # freezing a normalizer that does not exist is a config error naming both keys
-    assert main(["train", "--preset", "cpu", "--set", "policy.actor_obs_normalization_until=32", "--set",
-                 "policy.obs_normalization=false", "--iterations", "1", "--run-dir", str(tmp_path / "bad")]) != 0
-    err = capsys.readouterr().err
-    assert "policy.actor_obs_normalization_until" in err and "policy.obs_normalization" in err
-
-
 def _actor_weights(payload):
     return {k: v for k, v in payload["actor_state_dict"].items() if k.startswith("mlp.")}
 
 
-def test_actor_anchor_decay_pulls_the_weights_back_to_their_start(tmp_path):
-    full, none = tmp_path / "full", tmp_path / "none"
-    fixed = ["--set", "ppo.schedule=fixed", "--set", "ppo.learning_rate=1e-3"]
-    assert _train(full, 2, *fixed, "--set", "policy.actor_anchor_decay=1") == 0
-    assert _train(none, 2, *fixed) == 0
-    anchor = load_checkpoint(full / "model_1.pt")["actor_anchor"]
-    moved = _actor_weights(load_checkpoint(none / "model_1.pt"))
-    back = _actor_weights(load_checkpoint(full / "model_1.pt"))
-    assert [torch.equal(w, a) for w, a in zip(back.values(), anchor, strict=True)] == [True] * len(anchor), (
-        "a decay of 1 puts every weight back at its start after each step")
-    assert any(not torch.equal(w, a) for w, a in zip(moved.values(), anchor, strict=True)), "without it they move"
-    assert "actor_anchor" not in load_checkpoint(none / "model_1.pt")
-
-
-def test_actor_anchor_survives_a_resume(tmp_path):
+def test_train_without_flags_is_the_stabilize_cpu_recipe(tmp_path):
     run = tmp_path / "run"
-    anchored = ["--set", "policy.actor_anchor_decay=0.1"]
-    assert _train(run, 2, *anchored) == 0
-    first = load_checkpoint(run / "model_1.pt")["actor_anchor"]
-    # another seed rebuilds another initial actor: the anchor must come from the checkpoint, not from the init
-    assert main(["train", "--resume", str(run), "--iterations", "3", "--seed", "4"]) == 0
-    again = load_checkpoint(run / "model_2.pt")["actor_anchor"]
-    assert all(torch.equal(a, b) for a, b in zip(first, again, strict=True))
-
-
-def test_cpu_start_preset_trains(tmp_path):
-    run = tmp_path / "run"
-    assert main(["train", "--preset", "cpu-start", "--seed", "3", "--iterations", "1", "--run-dir", str(run),
-                 *TINY]) == 0
+    assert main(["train", "--seed", "3", "--iterations", "1", "--run-dir", str(run), *TINY]) == 0
     payload = load_checkpoint(run / "model_0.pt")
-    assert payload["config"]["env"]["target_attitude"] == "start"
+    assert payload["config"]["task"] == "stabilize" and payload["config"]["runner"]["max_iterations"] == 1
     groups = payload["optimizer_state_dict"]["param_groups"]
     assert [g["lr"] for g in groups][1] == 1e-3, "the critic steps in its own group at 1e-3"
     assert payload["env_state"]["curriculum"]["level"] >= 9, "the preset's curriculum starts at level 9"

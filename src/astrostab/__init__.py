@@ -22,19 +22,38 @@ if "torch" not in sys.modules and "OMP_WAIT_POLICY" not in os.environ:
     os.environ.setdefault("GOMP_SPINCOUNT", GOMP_SPINCOUNT)
 
 
-def make_env(task: str = "stabilize", num_envs: int = 1, seed: int = 0, device: str = "cpu", cfg=None, preset="paper"):
-    """Build a task's batched env (rsl_rl VecEnv). `cfg` overrides the preset's env config."""
+def make_env(
+    task: str = "stabilize",
+    num_envs: int = 1,
+    seed: int = 0,
+    device: str = "cpu",
+    cfg=None,
+    preset: str | None = None,
+    overrides: list[str] | tuple[str, ...] = (),
+):
+    """A task's batched env (rsl_rl VecEnv) with the env config of `preset` (default: the task's recipe, `cpu`)
+    and `key=value` overrides of it (`sim.substeps=10`); `cfg` (an EnvCfg) replaces both."""
     from astrostab.env import StabilizeEnv
+    from astrostab.tasks import get_task
+
+    t = get_task(task)
+    if cfg is None:
+        cfg = t.train_cfg(preset, [f"env.{o}" for o in overrides]).env
+    return StabilizeEnv(cfg, num_envs=num_envs, seed=seed, device=device, task=t.name)
+
+
+def _register_gymnasium() -> None:
+    """`gymnasium.make_vec("astrostab/Stabilize-v0")` and `"astrostab/Reorient-v0"` once astrostab is imported
+    (string entry points: registering imports neither torch nor MuJoCo)."""
+    import gymnasium
+
     from astrostab.tasks import TASKS
 
-    if task not in TASKS:
-        raise ValueError(f"unknown task {task!r}; known tasks: {sorted(TASKS)}")
-    module = TASKS[task]
-    if cfg is None:
-        if preset not in module.PRESETS:
-            raise ValueError(f"unknown preset {preset!r}; known presets: {sorted(module.PRESETS)}")
-        cfg = module.PRESETS[preset]()
-    return StabilizeEnv(cfg, num_envs=num_envs, seed=seed, device=device)
+    for task in TASKS.values():
+        if task.gym_id not in gymnasium.registry:
+            gymnasium.register(task.gym_id, vector_entry_point="astrostab.env.gym:make_vec", kwargs={"task": task.name})
 
+
+_register_gymnasium()
 
 __all__ = ["__version__", "make_env"]

@@ -12,7 +12,7 @@ For each number of envs N and each thread count T, measured in one process and a
   env     `StabilizeEnv.step` under random actions: physics + MDP + resets + observations.
   env_compiled  the same env with `env.compile_mdp=true` (the MDP maths fused by TorchInductor),
           its own replay beside it; same seed, actions and start states as `env`.
-  policy  the actor MLP (presets.cpu()) on an (N, 1320) batch, deterministic, inference mode.
+  policy  the actor MLP (the cpu recipe) on an (N, 1320) batch, deterministic, inference mode.
   rollout the storage fill of a PPO iteration: stochastic actor + critic + env step + storage.
   ppo     `alg.compute_returns` + `alg.update()` on a full storage (N x num_steps_per_env samples).
   train   one full `Runner.learn(1)` iteration after a warm-up iteration.
@@ -323,12 +323,11 @@ def apply_physics(env_cfg, physics: str):
     return env_cfg
 
 
-def train_cfg(num_envs: int, nthread: int, steps_per_env: int = 0, physics: str = "paper", autocast: str = "off"):
-    """presets.cpu() sized for this measurement (envs, rollout threads, rollout length) with `physics`."""
-    from astrostab.train.presets import cpu
+def train_cfg(num_envs: int, nthread: int, steps_per_env: int = 0, physics: str = "paper"):
+    """The cpu recipe sized for this measurement (envs, rollout threads, rollout length) with `physics`."""
+    from astrostab.train.config import cpu
 
     cfg = cpu()
-    cfg.ppo.autocast = autocast
     cfg.runner.num_envs = num_envs
     cfg.env.sim.num_threads = nthread
     apply_physics(cfg.env, physics)
@@ -347,7 +346,6 @@ def measure_case(
     components: Sequence[str] = COMPONENTS,
     seed: int = 0,
     physics: str = "paper",
-    autocast: str = "off",
     compile_mdp: bool = False,
 ) -> dict[str, Any]:
     """All selected components at one (N, T); best of `repeats` rounds, each round raw first, then the rest.
@@ -358,16 +356,16 @@ def measure_case(
     from astrostab.eval.policy import build_actor, dummy_obs
     from astrostab.train.runner import Runner
 
-    cfg = train_cfg(num_envs, nthread, steps_per_env, physics, autocast)
+    cfg = train_cfg(num_envs, nthread, steps_per_env, physics)
     torch.manual_seed(seed)
-    env = StabilizeEnv(cfg.env, num_envs=num_envs, seed=seed)
+    env = StabilizeEnv(cfg.env, num_envs=num_envs, seed=seed, task=cfg.task)
     env_c = None
     learner_steps = ("ppo" in components or "train" in components)
     if "env_compiled" in components or (compile_mdp and learner_steps):
         cfg_c = copy.deepcopy(cfg.env)
         cfg_c.compile_mdp = True
         try:
-            env_c = StabilizeEnv(cfg_c, num_envs=num_envs, seed=seed)
+            env_c = StabilizeEnv(cfg_c, num_envs=num_envs, seed=seed, task=cfg.task)
         except RuntimeError as err:  # the compile failed: say so, measure the rest
             if compile_mdp and learner_steps:  # the learner rows were asked for on a compiled env
                 env.close()
@@ -488,7 +486,7 @@ def rss_child(argv: Sequence[str]) -> None:
     load_model(timestep_s=cfg.env.sim.timestep_s)
     torch.zeros(8).add_(1.0)
     if mode in ("env", "train"):
-        env = StabilizeEnv(cfg.env, num_envs=n, seed=0)
+        env = StabilizeEnv(cfg.env, num_envs=n, seed=0, task=cfg.task)
         actions = random_actions(n, env.num_actions, 0)
         env_rate(env, actions, steps)
         if mode == "train":
@@ -657,7 +655,6 @@ def run(
     peer_workers: int = 2,
     seed: int = 0,
     physics: str = "paper",
-    autocast: str = "off",
     compile_mdp: bool = False,
 ) -> dict[str, Any]:
     """Measure every component at every (num_envs, threads); write JSON and PNG if asked; return the results."""
@@ -674,7 +671,6 @@ def run(
     results: dict[str, Any] = {
         "machine": machine_info(),
         "physics": physics,
-        "autocast": autocast,
         "compile_mdp": compile_mdp,
         "substeps": cfg.env.sim.substeps,
         "timestep_s": cfg.env.sim.timestep_s,
@@ -692,7 +688,7 @@ def run(
         for n in envs:
             for t in thread_list:
                 row = measure_case(n, t, model, auto_steps(n, steps), repeats, steps_per_env, components, seed,
-                                   physics, autocast, compile_mdp)
+                                   physics, compile_mdp)
                 results["rows"].append(row)
                 _print_row(row)
         if rss:

@@ -1,13 +1,52 @@
-"""Command line: `astrostab model | demo | bench` (train, eval, play, export follow)."""
+"""astrostab: train, evaluate, play, export and benchmark attitude-stabilization policies of a robot astronaut."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from astrostab.config import ConfigError
+from astrostab.tasks import DEFAULT_TASK, TASKS, get_task
 from astrostab.train.checkpoint import CheckpointError
-from astrostab.train.presets import PRESETS
+from astrostab.train.config import RECIPES
+
+
+def _checkpoint(path: str) -> Path:
+    """A checkpoint file, or a run directory's newest valid checkpoint."""
+    p = Path(path)
+    if p.is_dir():
+        from astrostab.train.checkpoint import latest_checkpoint
+
+        if not (p / "model_latest.pt").is_file() and not list(p.glob("model_*.pt")):
+            raise FileNotFoundError(f"--checkpoint {p}: a directory without checkpoints (model_*.pt)")
+        found, _ = latest_checkpoint(p)
+        return found
+    if not p.is_file():
+        raise FileNotFoundError(f"--checkpoint {p} does not exist (neither a checkpoint file nor a run directory)")
+    return p
+
+
+def _writable_file(path: str, flag: str) -> Path:
+    """`path` if a file can be written there; an OSError naming the flag otherwise (before any work is done)."""
+    import os
+
+    out = Path(path)
+    parent = out.parent if str(out.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OSError(f"{flag} {out}: cannot create directory {parent} ({e.strerror or e})") from None
+    if not os.access(parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise OSError(f"{flag} {out}: not writable")
+    return out
+
+
+def _shipped(task: str) -> Path:
+    from astrostab.robot import ASSETS
+
+    rel = get_task(task).shipped_policy
+    return ASSETS / rel if rel else ASSETS / "policies" / f"{task}.pt"
 
 
 def _cmd_model(args: argparse.Namespace) -> int:
@@ -18,17 +57,9 @@ def _cmd_model(args: argparse.Namespace) -> int:
     return 0
 
 
-SHIPPED_POLICY = "policies/stabilize_cpu.pt"
-"""The best policy trained so far, relative to astrostab/assets (see its .md card)."""
-
-
 def _cmd_demo(args: argparse.Namespace) -> int:
     """Evaluate the shipped policy with the paper's protocol beside the zero policy; write Figure 3 and an MP4."""
-    from pathlib import Path
-
-    from astrostab.robot import ASSETS
-
-    checkpoint = Path(args.checkpoint) if args.checkpoint else ASSETS / SHIPPED_POLICY
+    checkpoint = _checkpoint(args.checkpoint) if args.checkpoint else _shipped(args.task)
     if args.random or not checkpoint.is_file():
         if not args.random:
             print(f"no shipped policy at {checkpoint}: running the random-action rollout instead")
@@ -65,7 +96,7 @@ def _random_rollout(args: argparse.Namespace) -> int:
 
     from astrostab import make_env
 
-    env = make_env(num_envs=args.num_envs, seed=args.seed)
+    env = make_env(args.task, num_envs=args.num_envs, seed=args.seed)
     gen = torch.Generator().manual_seed(args.seed)
     lin = ang = att = 0.0
     for _ in range(args.steps):
@@ -83,35 +114,58 @@ def _random_rollout(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    """rsl_rl PPO training with the chosen preset and overrides."""
+    """rsl_rl PPO training of a task with its preset (or a saved config) and overrides."""
     import json
-    from pathlib import Path
 
-    from astrostab.config import apply_overrides, from_dict
-    from astrostab.train.presets import ADDED_KEYS, TrainCfg
+    from astrostab.config import apply_overrides
+    from astrostab.train.config import load_train_cfg
     from astrostab.train.runner import train
 
+    filled: list[str] = []
     if args.resume:
         run_dir = Path(args.resume)
         cfg_file = run_dir / "config.json"
         if not cfg_file.is_file():
             raise FileNotFoundError(f"--resume {run_dir}: no config.json in that run directory")
-        filled: list[str] = []
-        cfg = from_dict(TrainCfg, json.loads(cfg_file.read_text()), filled=filled, fillable=ADDED_KEYS)
-        if filled:  # a run started by an older astrostab: new keys take their (off) defaults
-            print(f"note: {cfg_file} predates keys {filled}; using their defaults", flush=True)
+        cfg = load_train_cfg(json.loads(cfg_file.read_text()), filled)
+    elif args.config:
+        cfg_file = Path(args.config)
+        if not cfg_file.is_file():
+            raise FileNotFoundError(f"--config {cfg_file}: no such file")
+        try:
+            cfg = load_train_cfg(json.loads(cfg_file.read_text()), filled)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"--config {cfg_file}: not JSON ({e.msg} at line {e.lineno})") from None
     else:
-        cfg = PRESETS[args.preset]()
-        run_dir = Path(args.run_dir or f"runs/{args.preset}_{args.seed if args.seed is not None else 42}")
+        cfg = get_task(args.task).train_cfg(args.preset)
+    if filled:  # a run started by an older astrostab: new keys take their (off) defaults
+        print(f"note: {cfg_file} predates keys {filled}; using their defaults", flush=True)
     overrides = list(args.set)
-    if args.num_envs is not None:
-        overrides.append(f"runner.num_envs={args.num_envs}")
-    if args.iterations is not None:
-        overrides.append(f"runner.max_iterations={args.iterations}")
-    if args.seed is not None:
-        overrides.append(f"runner.seed={args.seed}")
+    flags = (("num_envs", "runner.num_envs"), ("iterations", "runner.max_iterations"), ("seed", "runner.seed"))
+    for flag, key in flags:
+        if getattr(args, flag) is not None:
+            overrides.append(f"{key}={getattr(args, flag)}")
     cfg = apply_overrides(cfg, overrides)
-    train(cfg, run_dir, resume=bool(args.resume), verbose=args.verbose)
+    if not args.resume:
+        run_dir = Path(args.run_dir or f"runs/{cfg.task}_{args.preset or 'config'}_{cfg.runner.seed}")
+    if args.video_every < 0:
+        raise ValueError(f"--video-every must be >= 0, got {args.video_every}")
+    train(cfg, run_dir, resume=bool(args.resume), verbose=args.verbose, video_every=args.video_every,
+          logger=args.logger)
+    return 0
+
+
+def _cmd_config(args: argparse.Namespace) -> int:
+    """Every config key of a task's preset: value, allowed range and meaning."""
+    from astrostab.config import describe
+
+    cfg = get_task(args.task).train_cfg(args.preset)
+    rows = describe(cfg)
+    width = max(len(k) for k, *_ in rows)
+    print(f"# task {cfg.task}, preset {args.preset or get_task(args.task).default_preset}")
+    for key, value, allowed, doc in rows:
+        shown = list(value) if isinstance(value, tuple) else value
+        print(f"{key:<{width}}  {shown!s:<22} {allowed:<24} {doc}")
     return 0
 
 
@@ -135,7 +189,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     level = _parse_level(args.level)
-    actor, cfg, payload = load_policy(args.checkpoint)
+    actor, cfg, payload = load_policy(_checkpoint(args.checkpoint))
     reached = int(payload["env_state"]["curriculum"]["max_level_reached"])
     result = evaluate(
         cfg,
@@ -157,8 +211,6 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def _cmd_plot(args: argparse.Namespace) -> int:
     """Figure 2 from a run's metrics, Figure 3 from one recorded forward run, and a robustness map."""
-    from pathlib import Path
-
     from astrostab.eval import figures
 
     out = Path(args.out)
@@ -175,7 +227,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         from astrostab.eval.policy import load_policy
         from astrostab.eval.protocol import evaluate
 
-        actor, cfg, payload = load_policy(args.checkpoint)
+        actor, cfg, payload = load_policy(_checkpoint(args.checkpoint))
         reached = int(payload["env_state"]["curriculum"]["max_level_reached"])
         level = _parse_level(args.level)
         with tempfile.TemporaryDirectory() as tmp:
@@ -197,7 +249,9 @@ def _cmd_play(args: argparse.Namespace) -> int:
     from astrostab.eval.policy import load_policy
     from astrostab.eval.protocol import make_eval_env
 
-    actor, cfg, payload = load_policy(args.checkpoint)
+    if not args.viewer:
+        _writable_file(args.out, "--out")
+    actor, cfg, payload = load_policy(_checkpoint(args.checkpoint))
     reached = int(payload["env_state"]["curriculum"]["max_level_reached"])
     env = make_eval_env(cfg, args.seed, _parse_level(args.level), reached)
     policy = None if args.policy == "zero" else actor
@@ -216,12 +270,11 @@ def _cmd_play(args: argparse.Namespace) -> int:
 
 def _cmd_export(args: argparse.Namespace) -> int:
     """ONNX and TorchScript of the actor (normalization included) plus the deployment contract."""
-    from pathlib import Path
-
     from astrostab.eval.export import export_policy
 
-    out = Path(args.out) if args.out else Path(args.checkpoint).with_suffix("").parent / "export"
-    for kind, path in export_policy(args.checkpoint, out).items():
+    checkpoint = _checkpoint(args.checkpoint)
+    out = Path(args.out) if args.out else checkpoint.parent / "export"
+    for kind, path in export_policy(checkpoint, out).items():
         print(f"wrote {kind}: {path}")
     return 0
 
@@ -239,7 +292,6 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         png_path=args.png,
         steps_per_env=args.steps_per_env,
         components=args.components,
-        autocast=args.autocast,
         compile_mdp=args.compile_mdp,
         physics=args.physics,
         rss=not args.no_rss,
@@ -251,10 +303,23 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (the usage text is one `--help` away)."""
+    """argparse with one-line errors (the usage text is one `--help` away) and defaults shown in `--help`."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _task_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--task", choices=sorted(TASKS), default=DEFAULT_TASK,
+                   help="stabilize: keep the start attitude (the paper); reorient: turn upright")
+
+
+def _level_arg(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument("--level", default=default, help="curriculum level: final | max-reached | 1..21")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -264,10 +329,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--export", required=True, metavar="PATH", help="write one self-contained MJCF file")
     p.set_defaults(fn=_cmd_model)
     p = sub.add_parser("demo", help="evaluate the shipped policy beside the zero policy (Figure 3, MP4)")
-    p.add_argument("--checkpoint", default=None, metavar="PATH", help="default: the shipped policy")
+    _task_arg(p)
+    p.add_argument("--checkpoint", default=None, metavar="PATH", help="file or run directory (default: shipped)")
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--seed", type=int, default=42)
-    p.add_argument("--level", default="max-reached")
+    _level_arg(p, "final")
     p.add_argument("--out", default="demo_out", metavar="DIR")
     p.add_argument("--random", action="store_true", help="random-action rollout instead (no policy needed)")
     p.add_argument("--num-envs", type=int, default=8, help="random rollout only")
@@ -275,20 +341,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--action-std", type=float, default=0.3, help="random rollout only")
     p.set_defaults(fn=_cmd_demo)
     p = sub.add_parser("train", help="train a policy with rsl_rl PPO")
-    p.add_argument("--preset", choices=list(PRESETS), default="cpu")
-    p.add_argument("--num-envs", type=int, default=None)
-    p.add_argument("--iterations", type=int, default=None, help="total iterations of the run")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--run-dir", default=None)
+    _task_arg(p)
+    p.add_argument("--preset", choices=list(RECIPES), default=None,
+                   help="cpu: the best 2-core recipe (the default); paper: Table 8 as written (4096 envs)")
+    p.add_argument("--config", metavar="JSON", default=None, help="train from a saved config (a run's config.json)")
+    p.add_argument("--num-envs", type=int, default=None, help="override runner.num_envs")
+    p.add_argument("--iterations", type=int, default=None, help="total iterations of the run (runner.max_iterations)")
+    p.add_argument("--seed", type=int, default=None, help="override runner.seed")
+    p.add_argument("--run-dir", default=None, help="default: runs/<task>_<preset>_<seed>")
     p.add_argument("--resume", metavar="DIR", default=None, help="continue the run in DIR")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any config field")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any config field (astrostab config lists them)")
+    p.add_argument("--video-every", type=int, default=0, metavar="K",
+                   help="every K iterations, an MP4 of one deterministic episode into the run dir and TensorBoard")
+    p.add_argument("--logger", choices=["tensorboard", "wandb"], default="tensorboard",
+                   help="rsl_rl's log writer (wandb needs the wandb package and WANDB_PROJECT or a login)")
     p.add_argument("--verbose", action="store_true", help="print rsl_rl's full block every iteration")
     p.set_defaults(fn=_cmd_train)
+    p = sub.add_parser("config", help="every config key of a task's preset: value, allowed range, meaning")
+    _task_arg(p)
+    p.add_argument("--preset", choices=list(RECIPES), default=None, help="default: the task's cpu recipe")
+    p.set_defaults(fn=_cmd_config)
     p = sub.add_parser("eval", help="the paper's evaluation protocol on a checkpoint")
-    p.add_argument("--checkpoint", required=True, metavar="PATH")
+    p.add_argument("--checkpoint", required=True, metavar="PATH", help="checkpoint file or run directory")
     p.add_argument("--seeds", type=int, nargs="+", default=[42, 603, 9049])
     p.add_argument("--episodes", type=int, default=50)
-    p.add_argument("--level", default="max-reached", help="final | max-reached | N")
+    _level_arg(p, "max-reached")
     p.add_argument("--policy", choices=["trained", "zero"], default="trained")
     p.add_argument("--json", metavar="OUT", default=None)
     p.add_argument("--record", metavar="DIR", default=None, help="write one .npz per episode")
@@ -297,7 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run", metavar="DIR", help="training run directory (Figure 2)")
     p.add_argument("--episode", metavar="NPZ", help="recorded forward run (Figure 3)")
     p.add_argument("--checkpoint", metavar="PATH", help="run seed 42 once for Figure 3 (and --robustness)")
-    p.add_argument("--level", default="max-reached")
+    _level_arg(p, "max-reached")
     p.add_argument("--robustness", action="store_true", help="success over initial speed x tilt (needs --checkpoint)")
     p.add_argument("--speeds", type=float, nargs="+", default=[0.05, 0.1, 0.15, 0.2, 0.3])
     p.add_argument("--tilts", type=float, nargs="+", default=[5.0, 10.0, 15.0, 20.0, 25.0, 30.0])
@@ -305,27 +383,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="figures", metavar="DIR")
     p.set_defaults(fn=_cmd_plot)
     p = sub.add_parser("play", help="render episodes to MP4 or open the viewer")
-    p.add_argument("--checkpoint", required=True, metavar="PATH")
+    p.add_argument("--checkpoint", required=True, metavar="PATH", help="checkpoint file or run directory")
     p.add_argument("--out", default="episode.mp4")
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--seed", type=int, default=42)
-    p.add_argument("--level", default="max-reached")
+    _level_arg(p, "max-reached")
     p.add_argument("--policy", choices=["trained", "zero"], default="trained")
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
     p.add_argument("--hq", action="store_true", help="shadows and reflections (slow on software OpenGL)")
     p.add_argument("--viewer", action="store_true", help="interactive MuJoCo viewer (desktop)")
     p.set_defaults(fn=_cmd_play)
-    p = sub.add_parser("export", help="ONNX + TorchScript actor with normalization")
-    p.add_argument("--checkpoint", required=True, metavar="PATH")
-    p.add_argument("--out", default=None, metavar="DIR")
+    p = sub.add_parser("export", help="ONNX + TorchScript actor with normalization, and its deployment contract")
+    p.add_argument("--checkpoint", required=True, metavar="PATH", help="checkpoint file or run directory")
+    p.add_argument("--out", default=None, metavar="DIR", help="default: export/ beside the checkpoint")
     p.set_defaults(fn=_cmd_export)
     p = sub.add_parser("bench", help="throughput of physics, env, policy, PPO and training, side by side")
     p.add_argument("--envs", type=int, nargs="+", default=[64, 256, 1024, 2048])
     p.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="thread counts (0: one per core)")
     p.add_argument("--steps", type=int, default=0, help="policy steps per measurement (0: auto)")
     p.add_argument("--repeats", type=int, default=3, help="best of this many alternating rounds")
-    p.add_argument("--steps-per-env", type=int, default=0, help="PPO rollout length (0: the cpu preset's 60)")
+    p.add_argument("--steps-per-env", type=int, default=0, help="PPO rollout length (0: the cpu recipe's)")
     p.add_argument("--components", nargs="+", default=["raw", "env", "env_compiled", "policy", "ppo", "train"],
                    choices=["raw", "env", "env_compiled", "policy", "ppo", "train"],
                    help="raw physics is always measured; env_compiled: the env with env.compile_mdp=true")
@@ -334,9 +412,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--peer-envs", type=int, nargs="+", default=[256])
     p.add_argument("--peer-workers", type=int, default=2, help="AsyncVectorEnv subprocesses")
     p.add_argument("--physics", choices=["paper", "cpu"], default="paper",
-                   help="paper: 1 ms x 10 substeps, as the targets are set (default); cpu: the cpu preset's 2 ms x 5")
-    p.add_argument("--autocast", choices=["off", "bf16"], default="off",
-                   help="ppo.autocast of the ppo and train rows (bf16: actor and critic matmuls in bf16)")
+                   help="paper: 1 ms x 10 substeps, as the targets are set; cpu: the cpu recipe's 2 ms x 5")
     p.add_argument("--compile-mdp", action="store_true",
                    help="the ppo and train rows step the env with env.compile_mdp=true (the env row stays eager)")
     p.add_argument("--json", metavar="OUT", default=None)

@@ -9,6 +9,7 @@ unknown and missing keys; `apply_overrides()` takes `key.sub=value` strings from
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import types
 import typing
@@ -189,6 +190,48 @@ def apply_overrides(cfg: Any, overrides: list[str]) -> Any:
         hint = _hints(type(node))[parts[-1]]
         setattr(node, parts[-1], _coerce(dotted, _parse_scalar(text), hint))
     return validate(cfg)
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The first line of each field's docstring (the string literal below it) in a dataclass's source."""
+    import ast
+    import inspect
+    import textwrap
+
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):
+        return {}
+    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+    docs = {}
+    for node, nxt in itertools.pairwise(body):
+        named = isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+        text = nxt.value.value if isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant) else None
+        if named and isinstance(text, str):
+            docs[node.target.id] = " ".join(text.split())
+    return docs
+
+
+def describe(cfg: Any, prefix: str = "") -> list[tuple[str, Any, str, str]]:
+    """Every leaf key of a config tree: (dotted key, value, allowed range or values, docstring)."""
+    rows = []
+    docs, hints = field_docs(type(cfg)), _hints(type(cfg))
+    for f in dataclasses.fields(cfg):
+        key = f"{prefix}.{f.name}" if prefix else f.name
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            rows.extend(describe(value, key))
+            continue
+        rng = f.metadata.get(_RANGE)
+        hint = hints[f.name]
+        if typing.get_origin(hint) is typing.Literal:
+            allowed = " | ".join(map(str, typing.get_args(hint)))
+        elif rng and rng[:2] != (None, None):
+            allowed = _range_text(*rng)
+        else:
+            allowed = "true | false" if hint is bool else getattr(hint, "__name__", str(hint))
+        rows.append((key, value, allowed, docs.get(f.name, "")))
+    return rows
 
 
 def _deep_copy(cfg: Any) -> Any:

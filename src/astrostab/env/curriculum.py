@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from astrostab.tasks.stabilize import CurriculumCfg
+from astrostab.tasks.config import CurriculumCfg
 
 
 @dataclass(frozen=True)
@@ -152,6 +152,8 @@ class Curriculum:
             level = self.max_level_reached
         elif not isinstance(level, int):
             raise ValueError(f"curriculum level must be an int, 'final' or 'max-reached', got {level!r}")
+        if not 1 <= level <= self.max_level:
+            raise ValueError(f"curriculum level {level} does not exist: levels are 1 to {self.max_level} (final)")
         self.set_level(level)
         self.pinned = True
 

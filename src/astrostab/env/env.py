@@ -36,8 +36,9 @@ from astrostab.env.observations import (
 from astrostab.env.randomization import nominal_fallback, sample_starts
 from astrostab.env.state import SensorIndex, allocate, derive
 from astrostab.robot import CAPSULE_INTERIOR_M, NUM_JOINTS, load_model, nominal_qpos, posture_targets, resolve_index
-from astrostab.sim import CpuSim
-from astrostab.tasks.stabilize import StabilizeEnvCfg
+from astrostab.sim import make_sim
+from astrostab.tasks import DEFAULT_TASK, get_task
+from astrostab.tasks.config import EnvCfg
 
 SUCCESS_WINDOW = 50
 """Paper Section 4: success rate over the last 50 completed episodes."""
@@ -50,10 +51,14 @@ def _all_finite(x: torch.Tensor) -> bool:
 
 
 class StabilizeEnv(VecEnv):
-    """N robot astronauts in N capsules; observations are TensorDict groups `actor` and `critic`."""
+    """N robot astronauts in N capsules; observations are TensorDict groups `actor` and `critic`.
 
-    def __init__(self, cfg: StabilizeEnvCfg, num_envs: int, seed: int = 0, device: str = "cpu"):
+    The MDP is the same for every task; `task` (astrostab.tasks) only says which attitude must be held.
+    """
+
+    def __init__(self, cfg: EnvCfg, num_envs: int, seed: int = 0, device: str = "cpu", task: str = DEFAULT_TASK):
         validate(cfg)
+        self.task = get_task(task)
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ConfigError(f"num_envs must be an int >= 1, got {num_envs!r}")
         self.cfg = cfg
@@ -63,16 +68,16 @@ class StabilizeEnv(VecEnv):
         self.seed = seed
         self.model = load_model(timestep_s=cfg.sim.timestep_s)
         self.index = resolve_index(self.model)
-        self.sim = CpuSim(self.model, self.index, num_envs, cfg.sim.substeps, cfg.sim.num_threads)
+        self.sim = make_sim(cfg.sim, self.model, self.index, num_envs)
         self.dt = self.sim.dt
         self.max_episode_length = cfg.terminations.episode_length_steps
         self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=device)
         self.generator = torch.Generator().manual_seed(seed)
         self._build_constants()
-        self.state = allocate(num_envs, NUM_JOINTS, torch.tensor(cfg.target_quat), device)
+        self.state = allocate(num_envs, NUM_JOINTS, torch.tensor(self.task.target.quat_wxyz), device)
         self.curriculum = Curriculum(cfg.curriculum, self._curriculum_scales(), cfg.terminations.ang_vel_min_radps)
         self._build_buffers()
-        self._target_from_start = cfg.target_attitude == "start"  # read on every reset
+        self._target_from_start = self.task.target.mode == "start"  # read on every reset
         self.keep_final_obs = False
         """Put the last observation and base state of finished envs in extras (Gymnasium, recording)."""
         self.reset()
@@ -98,7 +103,6 @@ class StabilizeEnv(VecEnv):
         margin = self.cfg.terminations.bounds_margin_m
         self.bounds_lower, self.bounds_upper = -half + margin, half - margin
         self.dwell_steps = max(1, round(self.cfg.terminations.success_dwell_s / self.dt))
-        self._judge = self.cfg.terminations.ang_vel_judge  # resolved once, not per step
         rc = self.cfg.rewards
         dt_scale = self.dt if rc.scale_by_dt else 1.0
         self.reward_scales = {name: getattr(rc, name) * dt_scale for name in rew.ALL_TERMS}
@@ -149,8 +153,7 @@ class StabilizeEnv(VecEnv):
         self._targets_buf = self.joint_nominal.expand(n, -1).clone()  # filtered targets (actions.target_filter)
         self.episode_sums = torch.zeros(len(rew.ALL_TERMS) + 1, n, device=dev)  # Table 2 rows + terminal
         self.stable_steps = torch.zeros(n, dtype=torch.long, device=dev)
-        vector = self._judge == "window_vector_mean"
-        self._ang_window = torch.zeros(n, self.dwell_steps, *((3,) if vector else ()), device=dev)
+        self._ang_window = torch.zeros(n, self.dwell_steps, device=dev)  # ||w|| over the dwell window
         self.reason = torch.zeros(n, dtype=torch.long, device=dev)  # index into REASONS, valid where done
         self.success_history: deque[bool] = deque(maxlen=SUCCESS_WINDOW)
         self.cohort = SuccessCohort(n, dev)  # what the curriculum's success gate reads (not the last 50)
@@ -306,19 +309,13 @@ class StabilizeEnv(VecEnv):
 
     def _terminations(self, diverged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Resolve each env's end reason; a failure (or divergence) in the same step beats success."""
-        s, tc, judge = self.state, self.cfg.terminations, self._judge
+        s, tc = self.state, self.cfg.terminations
         # this level's thresholds (`_sync_thresholds`) and the dwell window's slot: tensors, not Python
         # numbers, so that a compiled step reads their current values
         lin_vel_min, attitude_min, ang_vel_min, lin_vel_max, attitude_max = self._thresholds.unbind()
-        if judge == "window_vector_mean":
-            self._ang_window.index_copy_(1, self._slot, s.base_ang_vel.unsqueeze(1))
-            ang = term.net_turn_rate(self._ang_window)
-        else:
-            self._ang_window.index_copy_(1, self._slot, s.ang_speed.unsqueeze(1))
-            ang = term.mean_ang_speed(self._ang_window) if judge == "window_mean" else s.ang_speed
+        self._ang_window.index_copy_(1, self._slot, s.ang_speed.unsqueeze(1))
+        ang = term.mean_ang_speed(self._ang_window)
         calm = term.calm(s, lin_vel_min, attitude_min)
-        if judge == "instant":
-            calm &= ang <= ang_vel_min
         self.stable_steps.add_(1).mul_(calm)
         success = term.stabilized(self.stable_steps, self.dwell_steps, ang, ang_vel_min)
         flags = torch.stack(
@@ -388,6 +385,11 @@ class StabilizeEnv(VecEnv):
         self.critic_stack.reset(ids, self._critic_frame[ids])
 
     # ------------------------------------------------------------------ episodes and resets
+    def reset_envs(self, ids: torch.Tensor) -> None:
+        """Start new episodes in envs `ids` now (adapters that reset outside `step()`, e.g. Gymnasium's NEXT_STEP)."""
+        self._reset_envs(ids)
+        self._refresh_observations(ids)
+
     def _finish_episodes(self, ids: torch.Tensor) -> dict:
         """Per-term episode sums, end reasons, success-rate window and curriculum statistics."""
         sums = self.episode_sums[:, ids]  # (terms + 1, k): one gather for every row
@@ -485,8 +487,7 @@ class StabilizeEnv(VecEnv):
             "termination_counts": dict(self.termination_counts),
             "common_step_counter": self.common_step_counter,
             "generator": self.generator.get_state(),
-            "sim_state": torch.from_numpy(self.sim.state.copy()),
-            "sim_sensor": torch.from_numpy(self.sim.sensor.copy()),
+            **self.sim.state_dict(),
             "episode_length_buf": self.episode_length_buf.clone(),
             "actor_stack": self.actor_stack.current.clone(),
             "critic_stack": self.critic_stack.current.clone(),
@@ -494,16 +495,15 @@ class StabilizeEnv(VecEnv):
             "stable_steps": self.stable_steps.clone(),
             "ang_window": self._ang_window.clone(),
             "episode_sums": self.episode_sums.clone(),
+            "episode_sum_terms": list(rew.ALL_TERMS),
             "targets": self._targets_buf.clone(),
             "target_quat": self.state.target_quat.clone(),
         }
 
     def load_state_dict(self, state: dict) -> None:
         """Restore `state_dict()`; the env must have the same number of envs and config."""
-        if state["sim_state"].shape != self.sim.state.shape:
-            raise ValueError(
-                f"env state has shape {tuple(state['sim_state'].shape)}, this env {self.sim.state.shape}"
-            )
+        if state["sim_state"].shape[0] != self.num_envs:
+            raise ValueError(f"env state holds {state['sim_state'].shape[0]} worlds, this env {self.num_envs}")
         self.curriculum.load_state_dict(state["curriculum"])
         if "cohort" in state:  # absent in checkpoints of older runs: the next episodes open a new cohort
             self.cohort.load_state_dict(state["cohort"])
@@ -513,8 +513,7 @@ class StabilizeEnv(VecEnv):
         self.termination_counts = dict(state["termination_counts"])
         self.common_step_counter = int(state["common_step_counter"])
         self.generator.set_state(state["generator"])
-        self.sim.state[:] = state["sim_state"].numpy()
-        self.sim.sensor[:] = state["sim_sensor"].numpy()
+        self.sim.load_state_dict(state)
         self.episode_length_buf.copy_(state["episode_length_buf"])
         self.actor_stack.load(state["actor_stack"])
         self.critic_stack.load(state["critic_stack"])
@@ -524,17 +523,21 @@ class StabilizeEnv(VecEnv):
             t.copy_(v)
         self.stable_steps.copy_(state["stable_steps"])
         self._ang_window.copy_(state["ang_window"])
-        sums = state["episode_sums"]
-        if sums.shape[0] < self.episode_sums.shape[0]:  # saved before a reward term was added: its rows are 0
-            self.episode_sums.zero_()
-            self.episode_sums[: sums.shape[0] - 1] = sums[:-1]
-            self.episode_sums[-1] = sums[-1]  # the terminal row stays last
-        else:
-            self.episode_sums.copy_(sums)
+        self._load_episode_sums(state)
         self._targets_buf.copy_(state["targets"])
         if "target_quat" in state:  # absent in checkpoints of older runs, whose target was the fixed one
             st.target_quat.copy_(state["target_quat"])
         derive(st, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index)
+
+    def _load_episode_sums(self, state: dict) -> None:
+        """Episode sums by term name: rows of terms added since are 0, rows of retired terms are dropped."""
+        sums = state["episode_sums"]
+        names = state.get("episode_sum_terms") or rew.SAVED_TERMS_BEFORE_NAMES[: sums.shape[0] - 1]
+        self.episode_sums.zero_()
+        for row, name in enumerate(names):
+            if name in rew.ALL_TERMS:
+                self.episode_sums[rew.ALL_TERMS.index(name)] = sums[row]
+        self.episode_sums[-1] = sums[-1]  # the terminal row stays last
 
     def close(self) -> None:
         self.sim.close()

@@ -8,7 +8,7 @@ import torch
 
 from astrostab.env.curriculum import LevelParams
 from astrostab.env.math import quat_from_axis_angle
-from astrostab.tasks.stabilize import RandomizationCfg
+from astrostab.tasks.config import RandomizationCfg
 
 
 def _uniform(gen: torch.Generator, shape, lo, width) -> torch.Tensor:

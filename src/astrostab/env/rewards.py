@@ -67,17 +67,9 @@ def limb_wall_contact(s: MdpState) -> torch.Tensor:
     return s.limb_wall.sum(dim=-1)
 
 
-def action_magnitude(s: MdpState) -> torch.Tensor:
-    """Penalize distance from the action map's centre: ||a_t||^2 (ours, not in Table 2). With the residual map
-    centred on the brace this is a quadratic prior toward the open-loop brace; its gradient in the policy mean
-    is unchanged by zero-mean exploration noise (E||mu + eps||^2 = ||mu||^2 + const)."""
-    return torch.sum(s.actions * s.actions, dim=-1)
-
-
 def orientation_fine_exp(s: MdpState, width_rad: float) -> torch.Tensor:
-    """Reward the last degrees of attitude: exp(-(dtheta / width)^2) (ours, not in Table 2). Table 2's
-    exp(-4 dtheta) is nearly flat between 8 and 5 degrees (0.57 -> 0.71), where braced time-outs end
-    (exp29); a kernel as wide as the final threshold gives that gap a slope (0.08 -> 0.37 at 5 degrees)."""
+    """Reward the last degrees of attitude: exp(-(dtheta / width)^2) (ours, not in Table 2), where Table 2's
+    exp(-4 dtheta) is nearly flat."""
     return torch.exp(-torch.square(s.attitude_error / width_rad))
 
 
@@ -95,7 +87,11 @@ TERMS = (
 )
 """Table 2 rows in table order; each name is both the function here and its RewardCfg scale."""
 
-EXTRA_TERMS = ("limb_wall_contact", "action_magnitude", "orientation_fine_exp")
+EXTRA_TERMS = ("limb_wall_contact", "orientation_fine_exp")
 """Our optional terms (scale 0 in the paper preset)."""
+
+SAVED_TERMS_BEFORE_NAMES = (*TERMS, "limb_wall_contact", "action_magnitude", "orientation_fine_exp")
+"""Rows of the episode sums in env states saved before they carried their term names (terms were only ever
+appended, so such a state holds the first rows - 1 of these); `action_magnitude` is retired."""
 
 ALL_TERMS = TERMS + EXTRA_TERMS

@@ -38,17 +38,8 @@ def calm(s: MdpState, lin_vel_min_mps: float, attitude_min_rad: float) -> torch.
 
 
 def mean_ang_speed(window: torch.Tensor) -> torch.Tensor:
-    """`window_mean` judge: the mean of ||w|| over the dwell window, (N, K) -> (N,)."""
+    """||w|| of eq. (1) judged over the dwell window: its mean, (N, K) -> (N,), so one calm sample is not enough."""
     return window.mean(dim=-1)
-
-
-def net_turn_rate(window: torch.Tensor) -> torch.Tensor:
-    """`window_vector_mean` judge: ||mean w|| over the dwell window, (N, K, 3) -> (N,).
-
-    For small angles this is the net rotation over the window divided by its length, so limb jitter that
-    rocks the torso back and forth does not count, while a steady spin counts fully.
-    """
-    return torch.linalg.vector_norm(window.mean(dim=1), dim=-1)
 
 
 def stabilized(

@@ -18,7 +18,8 @@ import torch
 from astrostab.env.observations import ACTOR_FRAME_DIM
 from astrostab.eval.policy import load_policy
 from astrostab.robot import JOINT_NAMES, NUM_JOINTS, load_model, resolve_index
-from astrostab.train.presets import TrainCfg
+from astrostab.tasks import get_task
+from astrostab.train.config import TrainCfg
 
 ONNX_OPSET = 18
 CONTRACT_VERSION = 1
@@ -93,7 +94,7 @@ def contract(cfg: TrainCfg, obs_dim: int, normalizer: torch.nn.Module | None = N
             {"name": n, "slice": [a, b], "size": b - a, "unit": u, "meaning": m} for n, a, b, u, m in FRAME_LAYOUT
         ],
         "quaternion_order": "w x y z",
-        "target_quat": [float(v) for v in cfg.env.target_quat],
+        "target_quat": [float(v) for v in get_task(cfg.task).target.quat_wxyz],
         "policy_rate_hz": round(1.0 / policy_dt, 6),
         "policy_dt_s": policy_dt,
         "physics": {"timestep_s": sc.timestep_s, "substeps": sc.substeps},

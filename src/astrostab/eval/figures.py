@@ -25,7 +25,7 @@ from astrostab.env.math import quat_from_axis_angle, quat_mul
 from astrostab.env.terminations import REASONS
 from astrostab.eval.policy import deterministic_actions
 from astrostab.eval.protocol import eval_env_cfg
-from astrostab.train.presets import TrainCfg
+from astrostab.train.config import TrainCfg
 
 
 def _save(fig, out_png: Path) -> Path:
@@ -170,9 +170,9 @@ def _override_starts(
     sign = torch.where(torch.rand(n, generator=gen) < 0.5, -1.0, 1.0).to(torch.float64)
     unit = torch.nn.functional.one_hot(axis, 3).to(torch.float64)
     tilt = quat_from_axis_angle(unit, sign * math.radians(tilt_deg))
-    target = torch.tensor(env.cfg.target_quat, dtype=torch.float64).expand(n, 4)
+    target = torch.tensor(env.task.target.quat_wxyz, dtype=torch.float64).expand(n, 4)
     quat = quat_mul(target, tilt)  # tilted by exactly the cell's tilt from the fixed target
-    if env.cfg.target_attitude == "start":  # the episode holds the attitude it starts in
+    if env.task.target.mode == "start":  # the episode holds the attitude it starts in
         env.state.target_quat.copy_(quat)
     state = env.sim.state  # (n, nstate) numpy; basic slices below are views into it
     state[:, idx.qpos][:, 3:7] = quat.numpy()
@@ -202,7 +202,7 @@ def robustness_grid(
         raise ValueError(f"episodes_per_cell must be >= 1, got {episodes_per_cell}")
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # see protocol.evaluate: idle OpenMP workers starve the simulator
-    env = StabilizeEnv(eval_env_cfg(cfg.env), num_envs=episodes_per_cell, seed=seed)
+    env = StabilizeEnv(eval_env_cfg(cfg.env), num_envs=episodes_per_cell, seed=seed, task=cfg.task)
     try:
         env.curriculum.pin("final")
         n = env.num_envs

@@ -9,11 +9,11 @@ import torch
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
-from astrostab.config import ConfigError, from_dict
+from astrostab.config import ConfigError
 from astrostab.env.observations import ACTOR_FRAME_DIM, CRITIC_FRAME_DIM
 from astrostab.robot import NUM_JOINTS
 from astrostab.train.checkpoint import POLICY_KEYS, CheckpointError, load_checkpoint
-from astrostab.train.presets import ADDED_KEYS, TrainCfg, rsl_rl_dict
+from astrostab.train.config import TrainCfg, load_train_cfg, rsl_rl_dict
 
 
 def dummy_obs(cfg: TrainCfg, batch: int = 1) -> TensorDict:
@@ -48,7 +48,7 @@ def load_policy(path: str | Path) -> tuple[MLPModel, TrainCfg, dict]:
     payload = load_checkpoint(path, POLICY_KEYS)
     filled: list[str] = []
     try:
-        cfg = from_dict(TrainCfg, payload["config"], filled=filled, fillable=ADDED_KEYS)
+        cfg = load_train_cfg(payload["config"], filled)
     except ConfigError as e:
         raise CheckpointError(f"checkpoint {path}: stored config is invalid ({e})") from None
     if filled:

@@ -19,14 +19,14 @@ import torch
 from astrostab.env import StabilizeEnv
 from astrostab.env.terminations import REASONS
 from astrostab.eval.policy import deterministic_actions
-from astrostab.tasks.stabilize import StabilizeEnvCfg
-from astrostab.train.presets import TrainCfg
+from astrostab.tasks.config import EnvCfg
+from astrostab.train.config import TrainCfg
 
 PAPER_SEEDS = (42, 603, 9049)
 """Table 3 seeds (the text's 663 is a typo of the table's 603)."""
 
 
-def eval_env_cfg(env_cfg: StabilizeEnvCfg) -> StabilizeEnvCfg:
+def eval_env_cfg(env_cfg: EnvCfg) -> EnvCfg:
     """The run's env config for evaluation, always eager (`compile_mdp` off): evaluation figures then
     reproduce bitwise whichever way the run trained, and a small eval env would not repay a compile."""
     out = copy.deepcopy(env_cfg)
@@ -36,7 +36,7 @@ def eval_env_cfg(env_cfg: StabilizeEnvCfg) -> StabilizeEnvCfg:
 
 def make_eval_env(cfg: TrainCfg, seed: int, level: int | str, max_level_reached: int) -> StabilizeEnv:
     """A single env with the curriculum pinned at `level` ("final", "max-reached" or an int)."""
-    env = StabilizeEnv(eval_env_cfg(cfg.env), num_envs=1, seed=seed)
+    env = StabilizeEnv(eval_env_cfg(cfg.env), num_envs=1, seed=seed, task=cfg.task)
     env.curriculum.max_level_reached = max_level_reached
     env.curriculum.pin(level)
     env.reset()

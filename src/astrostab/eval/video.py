@@ -69,7 +69,7 @@ def _overlay(frame: np.ndarray, lines: list[str]) -> np.ndarray:
     return np.asarray(img)
 
 
-class _FrameMaker:
+class FrameMaker:
     """Renders world states of one env's model with the chosen camera and the text overlay."""
 
     def __init__(self, env: StabilizeEnv, width: int, height: int, camera: str | mujoco.MjvCamera, fast: bool):
@@ -90,7 +90,8 @@ class _FrameMaker:
         if self.follow:
             self.camera.lookat[:] = self.data.subtree_com[self.torso]
         self.renderer.update_scene(self.data, camera=self.camera, scene_option=self.option)
-        return _overlay(self.renderer.render(), lines)
+        frame = self.renderer.render()
+        return _overlay(frame, lines) if lines else frame
 
     def close(self) -> None:
         self.renderer.close()
@@ -136,7 +137,7 @@ def render_episode(
     torch.set_num_threads(1)
     frames = writer = None
     try:
-        frames = _FrameMaker(env, width, height, camera, fast)
+        frames = FrameMaker(env, width, height, camera, fast)
         writer = imageio.get_writer(
             tmp, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p", macro_block_size=16
         )

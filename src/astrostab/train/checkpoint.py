@@ -74,15 +74,15 @@ def _describe_load_error(e: Exception) -> str:
 
 def slim_policy(src: str | Path, dst: str | Path) -> Path:
     """Write a policy-only copy of a checkpoint (actor, config, curriculum), a few MB, for shipping."""
-    from astrostab.config import from_dict, to_dict
-    from astrostab.train.presets import ADDED_KEYS, TrainCfg
+    from astrostab.config import to_dict
+    from astrostab.train.config import load_train_cfg
 
     payload = load_checkpoint(src, POLICY_KEYS)
     slim = {
         "actor_state_dict": payload["actor_state_dict"],
         "iter": payload["iter"],
         # in the current schema, keys added since the run started filled with their defaults
-        "config": to_dict(from_dict(TrainCfg, payload["config"], filled=[], fillable=ADDED_KEYS)),
+        "config": to_dict(load_train_cfg(payload["config"])),
         "env_state": {"curriculum": payload["env_state"]["curriculum"]},
         "infos": payload.get("infos", {}),
     }

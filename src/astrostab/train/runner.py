@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import contextlib
 import datetime
-import functools
 import json
 import os
 import random
 import subprocess
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +25,7 @@ from astrostab.train.checkpoint import (
     remove_stale_temps,
     save_checkpoint,
 )
-from astrostab.train.presets import TrainCfg, rsl_rl_dict, scheduled_learning_rate, scheduled_std
+from astrostab.train.config import TrainCfg, rsl_rl_dict
 
 
 def git_commit() -> str:
@@ -47,71 +45,19 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def cpu_has_bf16_units() -> bool:
-    """Whether this CPU multiplies bf16 in hardware (AVX512-BF16 or AMX); without, autocast only slows it down.
-
-    torch exposes the check only as private `torch.cpu._is_*_supported` helpers (present in the pinned 2.13.0)."""
-    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
-
-
-def _bf16_matmuls(mlp: torch.nn.Module, device: str) -> None:
-    """Run `mlp`'s forward under bf16 autocast and hand fp32 back, so that sampling, log-probs, losses,
-    storage and the optimizer stay fp32 and only the matmuls (the learner's cost) drop to bf16."""
-    forward = mlp.forward
-
-    @functools.wraps(forward)
-    def wrapped(*args, **kwargs):
-        with torch.autocast(torch.device(device).type, dtype=torch.bfloat16):
-            out = forward(*args, **kwargs)
-        return out.float()
-
-    mlp.forward = wrapped
-
-
 class Runner(OnPolicyRunner):
     """OnPolicyRunner with astrostab checkpoints (env curriculum + RNG states, atomic, weights-only)."""
 
-    def __init__(self, env: StabilizeEnv, cfg: TrainCfg, log_dir: str | None):
+    def __init__(self, env: StabilizeEnv, cfg: TrainCfg, log_dir: str | None, logger: str = "tensorboard"):
         # Subnormal floats in Adam's moments made the PPO update 4x slower late in a run
         # (11.3 s vs 2.7 s for the same batch, exp04); flushing them to zero costs nothing.
         torch.set_flush_denormal(True)
         self.train_cfg = cfg
-        super().__init__(env, rsl_rl_dict(cfg), log_dir=log_dir, device="cpu")
-        until = cfg.policy.actor_obs_normalization_until
-        if until > 0:  # PolicyCfg.check: only with obs_normalization on
-            self.alg.actor.obs_normalizer.until = until
-        gain = cfg.policy.actor_output_gain
-        if gain != 1.0:  # a resumed run loads its weights over this
-            with torch.no_grad():
-                out = self.alg.actor.mlp[-1]
-                out.weight.mul_(gain)
-                out.bias.mul_(gain)
-        if cfg.ppo.critic_learning_rate > 0.0:  # two groups: actor (scheduled rate), critic (its own)
-            opt = self.alg.optimizer
-            self.alg.optimizer = type(opt)(
-                [{"params": list(self.alg.actor.parameters())},
-                 {"params": list(self.alg.critic.parameters()), "lr": cfg.ppo.critic_learning_rate}],
-                lr=opt.param_groups[0]["lr"],
-            )
-        self._anchor: list[torch.Tensor] = []
-        if cfg.policy.actor_anchor_decay > 0.0:
-            self._anchor = [p.detach().clone() for p in self.alg.actor.mlp.parameters()]
-            self.alg.optimizer.register_step_post_hook(self._decay_to_anchor)
-        if cfg.ppo.autocast == "bf16":
-            if torch.device(self.device).type == "cpu" and not cpu_has_bf16_units():
-                warnings.warn(
-                    "ppo.autocast=bf16 on a CPU without AVX512-BF16 or AMX units: bf16 matmuls are emulated there "
-                    "and ran 14-19x slower than fp32 (benchmarks/README.md); use ppo.autocast=off on this machine",
-                    stacklevel=2,
-                )
-            for model in (self.alg.actor, self.alg.critic):
-                _bf16_matmuls(model.mlp, self.device)
-
-    @torch.no_grad()
-    def _decay_to_anchor(self, *_) -> None:
-        """policy.actor_anchor_decay: theta <- theta - d (theta - theta_0), after each optimizer step."""
-        for p, start in zip(self.alg.actor.mlp.parameters(), self._anchor, strict=True):
-            p.lerp_(start, self.train_cfg.policy.actor_anchor_decay)
+        train_cfg = rsl_rl_dict(cfg)
+        if logger == "wandb":  # rsl_rl's own writer; the project from WANDB_PROJECT, as wandb itself reads it
+            train_cfg["logger"] = {"class_name": "WandbLogWriter",
+                                   "project_name": os.environ.get("WANDB_PROJECT", "astrostab")}
+        super().__init__(env, train_cfg, log_dir=log_dir, device="cpu")  # builds AstroPPO
 
     def save(self, path: str, infos: dict | None = None) -> None:
         payload = self.alg.save()
@@ -120,22 +66,12 @@ class Runner(OnPolicyRunner):
         payload["infos"] = infos or {}
         payload["env_state"] = self.env.state_dict()
         payload["config"] = to_dict(self.train_cfg)  # a checkpoint is self-contained (eval, export, ship)
-        if self._anchor:  # the start the actor decays toward; a resumed run must keep it, not its own init
-            payload["actor_anchor"] = self._anchor
         payload["rng"] = {
             "torch": torch.get_rng_state(),
             "numpy": np.random.get_state()[1].tolist(),
             "python": repr(random.getstate()),
         }
         save_checkpoint(payload, path)
-
-    def set_learning_rate(self, lr: float) -> None:
-        """Set the rate rsl_rl logs and the one its optimizer steps the actor (and the critic, unless
-        `ppo.critic_learning_rate` gives it its own group) with."""
-        self.alg.learning_rate = lr
-        critic = self.train_cfg.ppo.critic_learning_rate or lr
-        for group, rate in zip(self.alg.optimizer.param_groups, (lr, critic), strict=False):  # 1 or 2 groups
-            group["lr"] = rate
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location=None) -> dict:
         payload = load_checkpoint(path)
@@ -144,11 +80,10 @@ class Runner(OnPolicyRunner):
         if self.train_cfg.ppo.schedule == "fixed":
             # rsl_rl restores the saved optimizer's lr; a fixed rate is config, so `--resume --set
             # ppo.learning_rate=...` must win (the adaptive rate is schedule state and stays restored)
-            self.set_learning_rate(self.train_cfg.ppo.learning_rate)
+            self.alg.set_learning_rate(self.train_cfg.ppo.learning_rate)
+        else:  # the adaptive schedule steps from alg.learning_rate, which rsl_rl's load leaves at the config's
+            self.alg.learning_rate = self.alg.optimizer.param_groups[0]["lr"]
         self.current_learning_iteration = int(payload["iter"])
-        if self._anchor and "actor_anchor" in payload:  # absent: the run had no anchor, so its start is ours
-            for a, saved in zip(self._anchor, payload["actor_anchor"], strict=True):
-                a.copy_(saved)
         self.env.load_state_dict(payload["env_state"])
         torch.set_rng_state(payload["rng"]["torch"])
         return payload.get("infos", {})
@@ -179,22 +114,42 @@ def _last_row(path: Path) -> dict | None:
 
 
 def set_action_std(runner: Runner, iteration: int) -> None:
-    """Apply `policy.final_std`'s anneal schedule (no-op for a learned std) before `iteration` collects.
-
-    The level-scaled cap (`policy.std_lin_vel_ratio`) reads the level the iteration starts at, and so
-    does the learning rate that follows it (`policy.std_cap_scales_lr`).
-    """
+    """Apply the std schedule (and the rate that follows its cap) before `iteration` collects; the cap reads
+    the level the iteration starts at."""
     env: StabilizeEnv = runner.env  # type: ignore[assignment]
-    cfg, v_min = runner.train_cfg, env.curriculum.params.lin_vel_min_mps
-    std = scheduled_std(cfg.policy, iteration, v_min)
-    if std is not None:
-        with torch.no_grad():
-            runner.alg.actor.distribution.std_param.fill_(std)
-    if cfg.policy.std_cap_scales_lr:
-        runner.set_learning_rate(scheduled_learning_rate(cfg, iteration, v_min))
+    runner.alg.apply_schedule(iteration, env.curriculum.params.lin_vel_min_mps, runner.train_cfg.ppo.learning_rate)
 
 
-def _attach_metrics_file(runner: Runner, path: Path, verbose: bool) -> None:
+def record_video(runner: Runner, run_dir: Path, iteration: int) -> Path:
+    """An MP4 of one deterministic episode of the current policy at the training level, into `run_dir/videos`,
+    and 8 of its frames to TensorBoard (`Video/episode`), as Isaac Lab's and mjlab's `--video` do."""
+    import imageio.v2 as imageio
+
+    from astrostab.eval.protocol import make_eval_env
+    from astrostab.eval.video import render_episode
+
+    env: StabilizeEnv = runner.env  # type: ignore[assignment]
+    level = env.curriculum.level
+    eval_env = make_eval_env(runner.train_cfg, 0, level, env.curriculum.max_level_reached)
+    actor = runner.alg.actor
+    was_training = actor.training
+    actor.eval()
+    try:
+        out = render_episode(eval_env, actor, run_dir / "videos" / f"it_{iteration:05d}.mp4", seed=0, fast=True,
+                             width=320, height=240)
+    finally:
+        actor.train(was_training)
+        eval_env.close()
+    writer = runner.logger.writer
+    if writer is not None and hasattr(writer, "add_images"):
+        frames = imageio.mimread(out, memtest=False)
+        pick = np.linspace(0, len(frames) - 1, 8).round().astype(int)
+        strip = np.stack([frames[i] for i in pick]).astype(np.float32) / 255.0
+        writer.add_images("Video/episode", strip, iteration, dataformats="NHWC")
+    return out
+
+
+def _attach_metrics_file(runner: Runner, path: Path, verbose: bool, video_every: int = 0) -> None:
     """Append one JSON line per iteration (flushed, fsynced) so a crash loses at most one line.
 
     rsl_rl's per-iteration block goes to `rsl_rl.log` beside it unless `verbose`; the console gets
@@ -242,6 +197,8 @@ def _attach_metrics_file(runner: Runner, path: Path, verbose: bool) -> None:
         every = runner.train_cfg.runner.latest_interval
         if every and (kwargs["it"] + 1) % every == 0:
             runner.save(str(path.with_name(LATEST)))
+        if video_every and (kwargs["it"] + 1) % video_every == 0:
+            print(f"wrote {record_video(runner, path.parent, kwargs['it'] + 1)}", flush=True)
 
     runner.logger.log = log
 
@@ -280,8 +237,16 @@ def _truncate_metrics(path: Path, next_iteration: int) -> None:
     os.replace(tmp, path)
 
 
-def train(cfg: TrainCfg, run_dir: str | Path, resume: bool = False, verbose: bool = False) -> Runner:
-    """Train with rsl_rl PPO; checkpoints, TensorBoard events and metrics.jsonl go to `run_dir`."""
+def train(
+    cfg: TrainCfg,
+    run_dir: str | Path,
+    resume: bool = False,
+    verbose: bool = False,
+    video_every: int = 0,
+    logger: str = "tensorboard",
+) -> Runner:
+    """Train with rsl_rl PPO; checkpoints, TensorBoard events and metrics.jsonl go to `run_dir` (and an MP4
+    every `video_every` iterations to `run_dir/videos`)."""
     validate(cfg)
     run_dir = Path(run_dir)
     try:  # fail now, not after an hour, if the directory is not writable (or full)
@@ -303,17 +268,21 @@ def train(cfg: TrainCfg, run_dir: str | Path, resume: bool = False, verbose: boo
             f.write(f"{git_commit()} (resumed)\n")
     else:
         (run_dir / "git_commit.txt").write_text(git_commit() + "\n")
-    env = StabilizeEnv(cfg.env, num_envs=cfg.runner.num_envs, seed=cfg.runner.seed)
+    env = StabilizeEnv(cfg.env, num_envs=cfg.runner.num_envs, seed=cfg.runner.seed, task=cfg.task)
     with open(run_dir / "rsl_rl.log", "a") as f:
         quiet = contextlib.nullcontext() if verbose else contextlib.redirect_stdout(f)
         with quiet:
-            runner = Runner(env, cfg, log_dir=str(run_dir))  # its model summary goes to rsl_rl.log
+            try:
+                runner = Runner(env, cfg, log_dir=str(run_dir), logger=logger)  # model summary: rsl_rl.log
+            except ModuleNotFoundError as e:  # --logger wandb without the wandb package
+                env.close()
+                raise ValueError(f"--logger {logger}: {e}") from None
     if resume:
         path, _ = latest_checkpoint(run_dir)
         runner.load(str(path))
         _truncate_metrics(run_dir / "metrics.jsonl", runner.current_learning_iteration)
         print(f"resumed from {path} at iteration {runner.current_learning_iteration}", flush=True)
-    _attach_metrics_file(runner, run_dir / "metrics.jsonl", verbose)
+    _attach_metrics_file(runner, run_dir / "metrics.jsonl", verbose, video_every)
     set_action_std(runner, runner.current_learning_iteration)
     remaining = cfg.runner.max_iterations - runner.current_learning_iteration
     if remaining > 0:

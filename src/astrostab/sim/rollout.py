@@ -1,4 +1,4 @@
-"""Batched CPU simulator: N MuJoCo worlds stepped by one persistent `mujoco.rollout.Rollout`.
+"""Backend `rollout` (the default): N native MuJoCo worlds stepped by one persistent `mujoco.rollout.Rollout`.
 
 One `step()` is one rollout call of `substeps` physics steps for all worlds, on a thread pool
 with one thread per core. All arrays are preallocated; `qpos`, `qvel` and `sensordata` are
@@ -21,8 +21,8 @@ from mujoco import rollout
 from astrostab.robot import RobotIndex
 
 
-class CpuSim:
-    """N worlds of one compiled model, stepped together; state is `[time, qpos, qvel, act]` per world."""
+class RolloutSim:
+    """N worlds of one compiled model, stepped together on CPU threads; state is `[time, qpos, qvel, act]` per world."""
 
     def __init__(self, model: mujoco.MjModel, index: RobotIndex, num_worlds: int, substeps: int, nthread: int = 0):
         if num_worlds < 1:
@@ -103,6 +103,15 @@ class CpuSim:
         )
         # rollout records the sensors computed inside mj_step, i.e. at the state before integration
         return sens[:, 0].copy()
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Every world's full physics state and last sensors (copies), to continue bit for bit."""
+        return {"sim_state": torch.from_numpy(self.state.copy()), "sim_sensor": torch.from_numpy(self.sensor.copy())}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore what `state_dict` returned (shapes must match this simulator's)."""
+        self.state[:] = state["sim_state"].numpy()
+        self.sensor[:] = state["sim_sensor"].numpy()
 
     def close(self) -> None:
         """Stop the thread pool."""

@@ -1,7 +1,7 @@
-"""Task "stabilize": the paper's MDP (Section 3, Tables 1, 2, 4-7) as a typed config.
+"""The environment config both tasks share: the paper's MDP (Section 3, Tables 1, 2, 4-7), typed.
 
-Numbers the paper fixes carry their table/equation; numbers it leaves open are ours and are
-recorded in docs/paper-map.md. Presets are functions returning a fresh copy.
+Numbers the paper fixes carry their table/equation; numbers it leaves open are ours and are recorded in
+docs/paper-map.md. A task (astrostab.tasks.stabilize, .reorient) adds its target attitude and presets.
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ class SimCfg:
     """Physics steps per policy step (paper: 100 Hz policy over 1 kHz PD)."""
     num_threads: int = bounded(0, 0, 512)
     """Rollout threads; 0 means one per CPU core."""
+    backend: Literal["rollout"] = "rollout"
+    """Simulation backend (astrostab.sim.BACKENDS): `rollout` = native MuJoCo stepped by mujoco.rollout."""
 
 
 @dataclass
@@ -29,6 +31,7 @@ class ActionCfg:
     """Action map. `absolute` is eq. (4); `residual` is ours: targets = centre posture + scale * a."""
 
     mode: Literal["absolute", "residual"] = "absolute"
+    """`absolute`: eq. (4), the action spans each joint's range; `residual` (ours): centre posture + scale x a."""
     residual_scale_rad: float = bounded(0.5, 0.0, 3.2, open_lo=True)
     """Half-width of the residual map around its centre posture (clipped to the joint range)."""
     residual_center: Literal["nominal", "brace"] = "nominal"
@@ -43,7 +46,9 @@ class ObservationCfg:
     """Table 1 frames, stacked oldest to newest (Table 8: 15 actor frames, 3 critic frames)."""
 
     actor_frames: int = bounded(15, 1, 64)
+    """Frames in the actor's observation (Table 8: 15)."""
     critic_frames: int = bounded(3, 1, 64)
+    """Frames in the critic's observation (Table 8: 3)."""
 
 
 @dataclass
@@ -51,24 +56,30 @@ class RewardCfg:
     """Table 2: one scale per row (the sign lives in the scale) and the kernels' constants."""
 
     lin_vel_exp: float = bounded(1.6)
+    """Table 2 scale of exp(-lin_vel_rate ||v||): stop the drift."""
     ang_vel_exp: float = bounded(1.9)
+    """Table 2 scale of exp(-ang_vel_rate ||w||): stop the spin."""
     orientation_exp: float = bounded(2.3)
+    """Table 2 scale of exp(-orientation_rate dtheta): hold the target attitude."""
     joint_extension_exp: float = bounded(1.8)
+    """Table 2 scale of exp(-|elbow|) + exp(-|knee|): extended limbs."""
     dof_pos_limits: float = bounded(-0.8)
+    """Table 2 scale of the joint-limit violation (rad)."""
     action_smoothness: float = bounded(-0.05)
+    """Table 2 scale of ||a_t - 2 a_{t-1} + a_{t-2}||."""
     limb_large_contact: float = bounded(-0.02)
+    """Table 2 scale of the limb contact force above the threshold (N, clipped)."""
     joint_torques: float = bounded(-1e-6)
+    """Table 2 scale of ||tau|| (N m)."""
     joint_vel: float = bounded(-1e-4)
+    """Table 2 scale of ||qdot|| (rad/s)."""
     joint_acc: float = bounded(-1e-8)
+    """Table 2 scale of ||qddot||^2 ((rad/s^2)^2)."""
     limb_wall_contact: float = bounded(0.0)
-    """Ours, off in the paper preset: reward per hand/foot touching a wall, to help discover bracing."""
-    action_magnitude: float = bounded(0.0, None, 0.0)
-    """Ours, off in both presets (<= 0): scale of ||a_t||^2, a prior toward the action map's centre (the brace
-    with `actions.residual_center=brace`); exp33."""
+    """Ours: reward per hand/foot touching a wall, to help discover bracing."""
     orientation_fine_exp: float = bounded(0.0, 0.0)
-    """Ours, off in the paper and cpu presets, 4 in cpu-start (>= 0): scale of
-    exp(-(dtheta / orientation_fine_width_deg)^2), a dense attitude reward with a slope near the final
-    threshold, where Table 2's kernel is nearly flat; exp34."""
+    """Ours (>= 0): scale of exp(-(dtheta / orientation_fine_width_deg)^2), an attitude reward with a slope
+    near the final threshold, where Table 2's kernel is nearly flat."""
     orientation_fine_width_deg: float = bounded(5.0, 0.0, 90.0, open_lo=True)
     """Width of `orientation_fine_exp` (ours): Table 6's final attitude threshold."""
     lin_vel_rate: float = bounded(4.0, 0.0)
@@ -78,7 +89,9 @@ class RewardCfg:
     orientation_rate: float = bounded(4.0, 0.0)
     """exp(-4 dtheta), Table 2."""
     contact_force_threshold_n: float = bounded(350.0, 0.0)
+    """Limb force above which `limb_large_contact` penalizes (ours; Table 2 gives none)."""
     contact_force_clip_n: float = bounded(100.0, 0.0)
+    """Per-limb cap of the penalized excess force (ours)."""
     scale_by_dt: bool = True
     """Multiply immediate-reward scales by the policy dt (legged_gym / humanoid-gym convention)."""
 
@@ -88,11 +101,17 @@ class TerminalRewardCfg:
     """Section 4: terminal rewards, added once when the episode ends for that reason (not dt-scaled)."""
 
     success: float = bounded(130.0)
+    """Section 4: terminal reward on success."""
     collision: float = bounded(-15.0)
+    """Section 4: terminal reward when the head or torso hits the capsule."""
     out_of_bounds: float = bounded(-15.0)
+    """Section 4: terminal reward when the torso leaves the capsule."""
     overspeed: float = bounded(-10.0)
+    """Section 4: terminal reward above v_max or w_max."""
     orientation_deviation: float = bounded(-15.0)
+    """Section 4: terminal reward beyond theta_max."""
     time_out: float = bounded(-10.0)
+    """Section 4: terminal reward at the episode's last step."""
     diverged: float = bounded(0.0)
     """Ours: a physics divergence is not the policy's fault, so no penalty by default."""
 
@@ -108,10 +127,8 @@ class TerminationCfg:
     ang_vel_max_radps: float = bounded(3.14159, 0.0, open_lo=True)
     """Overspeed threshold w_max (ours): half a turn per second."""
     success_dwell_s: float = bounded(0.2, 0.0)
-    """Eq. (1) must hold this long before success counts, so no level is won at t = 0 (ours)."""
-    ang_vel_judge: Literal["instant", "window_mean", "window_vector_mean"] = "window_mean"
-    """How ||w|| <= w_min is judged (ours): every step; the mean of ||w|| over the dwell window; or the norm of
-    the mean w over the window, i.e. the net turn rate, which zero-mean limb jitter does not inflate."""
+    """Eq. (1) must hold this long before success counts, so no level is won at t = 0 (ours); ||w|| is judged
+    by its mean over this window."""
     bounds_margin_m: float = bounded(0.0, 0.0, 0.7)
     """Torso out of bounds when it leaves the capsule interior shrunk by this margin."""
 
@@ -127,24 +144,36 @@ class CurriculumCfg:
     """Tables 5-7, Algorithm 1. Level c has every range and threshold moved by (c - 1) steps, clipped."""
 
     enabled: bool = True
+    """Run the curriculum (Algorithm 1); false holds `start_level`."""
     lin_vel_range_init_mps: tuple[float, float, float] = bounded((0.0, 0.02, 0.02), 0.0)
+    """Table 5: start linear-velocity range (x, y, z) at level 1."""
     lin_vel_range_max_mps: tuple[float, float, float] = bounded((0.05, 0.2, 0.2), 0.0)
+    """Table 5: its maximum."""
     lin_vel_range_step_mps: float = bounded(0.015, 0.0)
+    """Table 5: its growth per level."""
     euler_range_init_deg: tuple[float, float, float] = bounded((5.0, 5.0, 5.0), 0.0, 180.0)
+    """Table 5: start roll/pitch/yaw range at level 1."""
     euler_range_max_deg: tuple[float, float, float] = bounded((25.0, 25.0, 25.0), 0.0, 180.0)
+    """Table 5: its maximum."""
     euler_range_step_deg: float = bounded(3.0, 0.0)
+    """Table 5: its growth per level."""
     lin_vel_threshold_init_mps: tuple[float, float] = bounded((0.25, 5.0), 0.0)
     """[success v_min, overspeed v_max] at level 1 (Table 6)."""
     lin_vel_threshold_min_mps: tuple[float, float] = bounded((0.01, 1.0), 0.0)
+    """Table 6: the floors of [v_min, v_max]."""
     lin_vel_threshold_step_mps: tuple[float, float] = bounded((0.03, 0.2), 0.0)
+    """Table 6: their decrease per level."""
     attitude_threshold_init_deg: tuple[float, float] = bounded((12.0, 60.0), 0.0, 180.0)
     """[success theta_min, failure theta_max] at level 1 (Table 6)."""
     attitude_threshold_min_deg: tuple[float, float] = bounded((5.0, 30.0), 0.0, 180.0)
+    """Table 6: the floors of [theta_min, theta_max]."""
     attitude_threshold_step_deg: tuple[float, float] = bounded((0.5, 2.0), 0.0)
+    """Table 6: their decrease per level."""
     ang_vel_threshold_init_radps: float = bounded(0.5, 0.0, open_lo=True)
     """Ours: success w_min at level 1; it tightens by the step below per level down to terminations.ang_vel_min_radps,
     like the Table 6 thresholds, because exploration noise alone keeps |w| above 0.1 rad/s."""
     ang_vel_threshold_step_radps: float = bounded(0.02, 0.0)
+    """Ours: decrease of the success w_min per level."""
     eta: tuple[float, float] = bounded((0.6, 0.6), 0.0, 1.0)
     """Algorithm 1: advance when mean per-step [lin-vel, orientation] reward >= eta * scale."""
     check_interval_steps: int = bounded(60, 1)
@@ -158,6 +187,7 @@ class CurriculumCfg:
     """Algorithm 1's test (mean per-step lin-vel and orientation rewards >= eta * mu). False (ours): advance on
     `min_success_rate` alone, for policies whose path to success costs orientation reward on the way (a brace)."""
     start_level: int = bounded(1, 1)
+    """Curriculum level of the first episodes (1 = Algorithm 1)."""
 
     def check(self, prefix: str) -> None:
         pairs = [
@@ -182,9 +212,13 @@ class RandomizationCfg:
     """Table 4 reset ranges; linear velocity and Euler ranges come from the curriculum (Table 5)."""
 
     joint_pos_rad: float = bounded(0.1, 0.0, 1.0)
+    """Table 4: joint positions at reset, nominal +- this."""
     base_pos_x_m: tuple[float, float] = bounded((-1.0, 1.0), -1.5, 1.5)
+    """Table 4: torso x at reset (m, along the capsule)."""
     base_pos_yz_m: tuple[float, float] = bounded((-0.1, 0.05), -0.3, 0.3)
+    """Table 4: torso y and z at reset (m)."""
     ang_vel_radps: float = bounded(0.05, 0.0, 5.0)
+    """Table 4: base angular velocity at reset, +- this per axis."""
     max_resample: int = bounded(10, 0, 100)
     """Starts that touch the capsule are resampled this often, then fall back to the nominal pose."""
 
@@ -196,8 +230,8 @@ class RandomizationCfg:
 
 
 @dataclass
-class StabilizeEnvCfg:
-    """The complete environment config of the stabilize task."""
+class EnvCfg:
+    """The complete environment config of a task (target attitude and presets: the task's folder)."""
 
     sim: SimCfg = field(default_factory=SimCfg)
     actions: ActionCfg = field(default_factory=ActionCfg)
@@ -207,42 +241,28 @@ class StabilizeEnvCfg:
     terminations: TerminationCfg = field(default_factory=TerminationCfg)
     curriculum: CurriculumCfg = field(default_factory=CurriculumCfg)
     randomization: RandomizationCfg = field(default_factory=RandomizationCfg)
-    target_quat: tuple[float, float, float, float] = bounded((1.0, 0.0, 0.0, 0.0), -1.0, 1.0)
-    """Target attitude (w, x, y, z, world frame): upright and capsule-aligned (ours)."""
-    target_attitude: Literal["fixed", "start"] = "fixed"
-    """Which attitude an episode must hold (the paper never says; ours). "fixed": `target_quat`, so Δθ at
-    reset is the Table 5 tilt and the task includes re-orienting by up to 25°. "start": the attitude the
-    episode starts in (Δθ = 0 at reset; stop the drift and spin without losing the attitude). The paper
-    calls re-orientation future work (Section 5) and observes q_target as a per-episode input; see
-    docs/paper-map.md."""
     compile_mdp: bool = False
     """Compile the step's MDP maths with TorchInductor (ours; needs a C++ compiler, 15-30 s at start,
     cached on disk). Same maths as eager to float32 rounding, not bitwise; see env/fused.py."""
 
-    def check(self, prefix: str) -> None:
-        norm = sum(q * q for q in self.target_quat) ** 0.5
-        if abs(norm - 1.0) > 1e-6:
-            raise ConfigError(f"config key 'target_quat' must be a unit quaternion, norm is {norm:.6f}")
 
-
-def paper() -> StabilizeEnvCfg:
+def paper_env() -> EnvCfg:
     """The paper's environment, as faithful as the paper allows."""
-    return StabilizeEnvCfg()
+    return EnvCfg()
 
 
-def cpu() -> StabilizeEnvCfg:
-    """Environment of the CPU training preset (differences from paper() are listed in paper-map).
+def cpu_env() -> EnvCfg:
+    """The environment of the 2-core recipe; every difference from `paper_env()` is in docs/paper-map.md.
 
-    The residual map around the nominal pose keeps exploration noise physically small (exp05-exp07), and
-    2 ms physics (5 substeps, policy still at 100 Hz) halves the simulation cost with the dynamics checked
-    against 1 ms (exp09, tests/test_physics.py).
+    A residual map centred on the brace posture behind a low-pass filter, so that action 0 braces;
+    2 ms physics (5 substeps, the policy still at 100 Hz), checked against 1 ms in tests/test_physics.py;
+    a bracing reward and a fine attitude kernel; the curriculum from level 9, gated on a success cohort.
     """
-    cfg = StabilizeEnvCfg()
-    cfg.actions.mode = "residual"
-    cfg.actions.residual_scale_rad = 0.5
-    cfg.sim.timestep_s = 0.002
-    cfg.sim.substeps = 5
+    cfg = EnvCfg()
+    cfg.sim.timestep_s, cfg.sim.substeps = 0.002, 5
+    a = cfg.actions
+    a.mode, a.residual_scale_rad, a.residual_center, a.target_filter = "residual", 0.5, "brace", 0.95
+    cfg.rewards.limb_wall_contact, cfg.rewards.orientation_fine_exp = 0.5, 4.0
+    c = cfg.curriculum
+    c.reward_gate, c.min_success_rate, c.start_level = False, 0.5, 9
     return cfg
-
-
-PRESETS = {"paper": paper, "cpu": cpu}
