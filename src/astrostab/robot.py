@@ -72,9 +72,23 @@ def load_model(xml_path: str | Path = SCENE_XML, timestep_s: float | None = None
     return model
 
 
-def export_xml(path: str | Path) -> Path:
-    """Write the complete robot-plus-capsule MJCF as one self-contained file (includes inlined)."""
+HOME_KEY = "home"
+"""Keyframe that `export_xml` adds: `nominal_qpos` at rest, targets at mid-range (the env's start centre)."""
+
+
+def export_xml(path: str | Path, timestep_s: float | None = None) -> Path:
+    """Write the complete robot-plus-capsule MJCF as one self-contained file (includes inlined).
+
+    `timestep_s` overrides the 1 ms physics step (write the step a policy was trained with). The file gets a
+    keyframe `home`: the nominal pose (`nominal_qpos`), at rest, with the actuator targets at that pose, which
+    touches nothing (the reference pose qpos0, all hinges at 0, puts both feet 2 cm into the floor).
+    """
     spec = mujoco.MjSpec.from_file(str(SCENE_XML))
+    if timestep_s is not None:
+        spec.option.timestep = timestep_s
+    model = spec.compile()
+    index = resolve_index(model)
+    spec.add_key(name=HOME_KEY, qpos=nominal_qpos(model, index).tolist(), ctrl=index.joint_mid.tolist())
     spec.compile()
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
