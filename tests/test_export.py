@@ -12,9 +12,10 @@ import torch
 from tensordict import TensorDict
 
 from astrostab.env import StabilizeEnv
-from astrostab.eval.export import export_policy
+from astrostab.env.actions import absolute_targets
+from astrostab.eval.export import ONNX_CONTRACT_KEY, action_map, export_policy
 from astrostab.eval.policy import deterministic_actions, load_policy
-from astrostab.robot import JOINT_NAMES
+from astrostab.robot import JOINT_NAMES, load_model, posture_targets, resolve_index
 from astrostab.train import presets
 from astrostab.train.runner import Runner
 
@@ -48,7 +49,7 @@ def exported(tmp_path_factory):
 
 def test_files_written(exported):
     _, paths, _ = exported
-    assert {p.name for p in paths.values()} == {"policy.onnx", "policy.pt", "policy_contract.json"}
+    assert {p.name for p in paths.values()} == {"policy.onnx", "policy.pt", "policy_contract.json", "astrostab.xml"}
     assert all(p.is_file() and p.stat().st_size > 0 for p in paths.values())
     assert not list(paths["onnx"].parent.glob("*.tmp"))  # temp files were renamed or removed
 
@@ -81,17 +82,74 @@ def test_onnx_torchscript_and_actor_agree(exported):
 
 
 def test_contract(exported):
-    _, paths, _ = exported
+    ckpt, paths, _ = exported
     c = json.loads(paths["contract"].read_text())
+    assert c["contract_version"] == 2 and c["model"] == paths["mjcf"].name
     assert c["obs_dim"] == 1320 and c["frames"] == 15 and c["frame_dim"] == 88
     assert c["stack_order"] == "oldest_to_newest"
     assert c["policy_rate_hz"] == pytest.approx(100.0)
     layout = c["frame_layout"]
     assert [e["slice"] for e in layout] == [[0, 26], [26, 52], [52, 55], [55, 58], [58, 84], [84, 88]]
+    assert [e["name"] for e in layout] == [
+        "joint_pos",
+        "joint_vel",
+        "base_ang_vel",
+        "base_euler",
+        "last_action",
+        "q_diff",
+    ]
     assert sum(e["size"] for e in layout) == 88
     j = c["joints"]
     assert j["names"] == list(JOINT_NAMES) and len(j["names"]) == 26
-    assert len(j["lower_rad"]) == len(j["upper_rad"]) == len(j["nominal_rad"]) == 26
-    assert all(lo < mid < hi for lo, mid, hi in zip(j["lower_rad"], j["nominal_rad"], j["upper_rad"], strict=True))
-    assert c["action_map"]["mode"] in ("absolute", "residual")
+    for key in ("lower_rad", "upper_rad", "obs_offset_rad", "kp", "kd", "torque_limit"):
+        assert len(j[key]) == 26, key
+    assert all(lo < mid < hi for lo, mid, hi in zip(j["lower_rad"], j["obs_offset_rad"], j["upper_rad"], strict=True))
     assert c["normalization"]["in_graph"] is True
+
+    # the action map is the one the checkpoint's config trains with, worked out here from the config itself
+    _, cfg, _ = load_policy(ckpt)
+    ac, idx = cfg.env.actions, resolve_index(load_model(timestep_s=cfg.env.sim.timestep_s))
+    a = c["action_map"]
+    assert a["mode"] == ac.mode == "residual" and a["clip"] == [-1.0, 1.0]
+    assert a["residual_center"] == ac.residual_center == "nominal"
+    np.testing.assert_allclose(a["center_rad"], posture_targets(idx, ac.residual_center), rtol=0, atol=0)
+    np.testing.assert_allclose(a["center_rad"], idx.joint_mid, rtol=0, atol=0)  # "nominal" is mid-range
+    assert a["scale_rad"] == [ac.residual_scale_rad] * 26 == [0.5] * 26
+    assert a["filter"] == ac.target_filter == 0.0
+    assert a["filter_init_rad"] == j["obs_offset_rad"] == idx.joint_mid.tolist()
+    assert c["target_attitude"] == {**c["target_attitude"], "mode": "fixed", "quat_wxyz": list(cfg.env.target_quat)}
+    assert j["kp"] == idx.kp.tolist() and j["kd"] == idx.kd.tolist() and j["torque_limit"] == idx.torque_limit.tolist()
+    assert c["physics"]["timestep_s"] == cfg.env.sim.timestep_s and c["physics"]["substeps"] == cfg.env.sim.substeps
+
+
+def test_contract_action_map_follows_the_config():
+    """Each action-map key of the config changes the contract the way the env's _targets uses it."""
+    cfg = presets.cpu()
+    base = action_map(cfg)
+    idx = resolve_index(load_model(timestep_s=cfg.env.sim.timestep_s))
+    cfg.env.actions.residual_center, cfg.env.actions.target_filter, cfg.env.actions.residual_scale_rad = (
+        "brace",
+        0.9,
+        0.3,
+    )
+    braced = action_map(cfg)
+    np.testing.assert_array_equal(braced["center_rad"], posture_targets(idx, "brace"))
+    assert braced["center_rad"] != base["center_rad"] and braced["scale_rad"] == [0.3] * 26 and braced["filter"] == 0.9
+    assert braced["filter_init_rad"] == base["filter_init_rad"]  # the env's _reset_envs: mid-range, not the centre
+    cfg.env.actions.mode = "absolute"
+    eq4 = action_map(cfg)
+    np.testing.assert_allclose(eq4["center_rad"], idx.joint_mid, rtol=0, atol=0)
+    np.testing.assert_allclose(eq4["scale_rad"], 0.5 * (idx.joint_upper - idx.joint_lower), rtol=0, atol=0)
+    # the contract's formula gives eq. (4) exactly where the env computes it
+    a = np.random.default_rng(0).uniform(-1, 1, (64, 26))
+    mapped = np.clip(np.array(eq4["center_rad"]) + np.array(eq4["scale_rad"]) * a, idx.joint_lower, idx.joint_upper)
+    expected = absolute_targets(
+        torch.from_numpy(a), torch.from_numpy(idx.joint_lower), torch.from_numpy(idx.joint_upper)
+    )
+    np.testing.assert_allclose(mapped, expected.numpy(), rtol=0, atol=1e-12)
+
+
+def test_onnx_metadata_holds_the_contract(exported):
+    _, paths, _ = exported
+    meta = {p.key: p.value for p in onnx.load(str(paths["onnx"])).metadata_props}
+    assert json.loads(meta[ONNX_CONTRACT_KEY]) == json.loads(paths["contract"].read_text())
