@@ -370,6 +370,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     try:
+        if args.episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
         level_arg = args.level if args.level == "final" else int(args.level)
         ctrl = Controller(args.export_dir)
         level = level_of(ctrl.contract, level_arg)

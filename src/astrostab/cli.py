@@ -215,7 +215,7 @@ def _cmd_play(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    """ONNX and TorchScript of the actor (normalization included) plus the deployment contract."""
+    """ONNX and TorchScript of the actor (normalization included), the MJCF it was trained on and the v2 contract."""
     from pathlib import Path
 
     from astrostab.eval.export import export_policy
@@ -316,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hq", action="store_true", help="shadows and reflections (slow on software OpenGL)")
     p.add_argument("--viewer", action="store_true", help="interactive MuJoCo viewer (desktop)")
     p.set_defaults(fn=_cmd_play)
-    p = sub.add_parser("export", help="ONNX + TorchScript actor with normalization")
+    p = sub.add_parser("export", help="ONNX + TorchScript actor (normalization included), its MJCF and contract")
     p.add_argument("--checkpoint", required=True, metavar="PATH")
     p.add_argument("--out", default=None, metavar="DIR")
     p.set_defaults(fn=_cmd_export)
