@@ -1,0 +1,277 @@
+"""How high can the success rate go at the final level? A search with privileged state (issue 20; not a test).
+
+Draws `--starts` starts as the env draws them at `--level` (seed `--seed`), runs the open-loop brace
+(action 0 under the checkpoint's action map) on all of them, and for each start the brace fails replicates
+that exact start into K worlds of one StabilizeEnv (its own reset, target attitude, dwell and end-reason
+logic; only its start sampler is replaced) and evaluates K open-loop candidates in one batched rollout:
+
+  (a) constant offsets of the brace posture in action space, N(0, `--std`), held from step 0;
+  (b) where (a) finds none: a piecewise-constant schedule (offset k held from step `--knots`[k] on),
+      refined by CEM (`--cem-iters` rounds of K, the top `--elite` kept), started from the best of (a).
+
+A candidate's first episode is what counts (MuJoCo is deterministic: candidate 0 of (a) is the brace itself
+and must fail as the brace did). Fitness of a failed candidate: -log of the smallest max(v / v_min,
+dtheta / theta_min, |w| / w_min) it reached, plus the longest calm run over the dwell window.
+Writes `--out` (.npz, partial every few starts) and prints the outcome by start state.
+
+    python benchmarks/ceiling.py --starts 400 --seed 7 --out benchmarks/results/ceiling_stabilize.npz
+    python benchmarks/ceiling.py --starts 400 --seed 7 --set env.target_attitude=fixed --max-failures 30 \
+        --out benchmarks/results/ceiling_reorient.npz
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from astrostab.config import apply_overrides
+from astrostab.env import StabilizeEnv
+from astrostab.env.math import quat_angle_diff
+from astrostab.env.terminations import REASONS
+from astrostab.eval.policy import load_policy
+
+CHECKPOINT = "src/astrostab/assets/policies/stabilize_cpu_start.pt"
+SUCCESS = REASONS.index("success")
+
+
+def rollout(env: StabilizeEnv, schedule: torch.Tensor, knots: list[int]) -> dict:
+    """Run each world's first episode under its open-loop schedule (K, segments, 26) from the env's reset."""
+    k = env.num_envs
+    env.reset()
+    p, s = env.curriculum.params, env.state
+    v_min, th_min, w_min = p.lin_vel_min_mps, math.radians(p.attitude_min_deg), p.ang_vel_min_radps
+    ended = torch.zeros(k, dtype=torch.bool)
+    reason = torch.full((k,), -1)
+    end_step = torch.zeros(k, dtype=torch.long)
+    closest = torch.full((k,), math.inf)
+    ratios = torch.zeros(k, 3)  # v / v_min, dtheta / theta_min, |w| / w_min where the candidate came closest
+    calm_run = torch.zeros(k, dtype=torch.long)
+    seg = 0
+    for t in range(env.max_episode_length):
+        while seg + 1 < len(knots) and t >= knots[seg + 1]:
+            seg += 1
+        _, _, dones, _ = env.step(schedule[:, min(seg, schedule.shape[1] - 1)])
+        live = ~ended
+        now = torch.stack([s.lin_speed / v_min, s.attitude_error / th_min, s.ang_speed / w_min], dim=-1)
+        m = now.max(dim=-1).values
+        better = live & (m < closest)
+        closest = torch.where(better, m, closest)
+        ratios[better] = now[better]
+        calm_run = torch.where(live, torch.maximum(calm_run, env.stable_steps), calm_run)
+        new = dones & live
+        reason[new], end_step[new] = env.reason[new], t + 1
+        ended |= dones
+        if bool(ended.all()):
+            break
+    win = reason == SUCCESS
+    fit = -torch.log(closest) + calm_run.clamp_max(env.dwell_steps) / env.dwell_steps
+    fit = torch.where(win, 10.0 + 1.0 - end_step / env.max_episode_length, fit)
+    return {"reason": reason, "end_step": end_step, "fit": fit, "win": win, "ratios": ratios}
+
+
+def search_env(cfg, k: int, level: int) -> StabilizeEnv:
+    env = StabilizeEnv(cfg.env, num_envs=k, seed=0)
+    env.curriculum.pin(level)
+    env._start = None
+
+    def sampler(n: int):  # every reset (and auto-reset) of this env gives the start under study
+        q, v, sens = env._start
+        return q.expand(n, -1).clone(), v.expand(n, -1).clone(), np.repeat(sens, n, axis=0)
+
+    env._sample_contact_free = sampler
+    return env
+
+
+def set_start(env: StabilizeEnv, qpos: np.ndarray, qvel: np.ndarray) -> None:
+    q = torch.from_numpy(qpos).to(torch.float64)[None]
+    v = torch.from_numpy(qvel).to(torch.float64)[None]
+    env._start = (q, v, env._probe(q, v))
+
+
+def draw_and_brace(cfg, n: int, seed: int, level: int) -> dict:
+    """The env's own draw of n starts at `level` and the brace's first episode on each."""
+    env = StabilizeEnv(cfg.env, num_envs=n, seed=seed)
+    env.curriculum.pin(level)
+    env.reset()
+    s = env.state
+    upright = torch.tensor(cfg.env.target_quat).expand(n, 4)
+    out = {
+        "qpos": env.sim.qpos.numpy().copy(),
+        "qvel": env.sim.qvel.numpy().copy(),
+        "tilt_deg": torch.rad2deg(quat_angle_diff(s.base_quat, upright)).numpy().copy(),
+        "speed": s.lin_speed.numpy().copy(),
+        "turn": s.ang_speed.numpy().copy(),
+        "pos_x": s.base_pos[:, 0].numpy().copy(),
+        "attitude_err0_deg": torch.rad2deg(s.attitude_error).numpy().copy(),
+    }
+    ended = torch.zeros(n, dtype=torch.bool)
+    reason = torch.full((n,), -1)
+    end_step = torch.zeros(n, dtype=torch.long)
+    zero = torch.zeros(n, env.num_actions)
+    for t in range(env.max_episode_length):
+        _, _, dones, _ = env.step(zero)
+        new = dones & ~ended
+        reason[new], end_step[new] = env.reason[new], t + 1
+        ended |= dones
+        if bool(ended.all()):
+            break
+    out["brace_reason"], out["brace_end_step"] = reason.numpy(), end_step.numpy()
+    env.close()
+    return out
+
+
+def bins(label: str, x: np.ndarray, groups: dict[str, np.ndarray]) -> str:
+    edges = np.quantile(x, [0.0, 1 / 3, 2 / 3, 1.0])
+    cells = []
+    for lo, hi in itertools.pairwise(edges):
+        m = (x >= lo) & (x <= hi)
+        counts = " ".join(f"{g} {int((v & m).sum())}" for g, v in groups.items())
+        cells.append(f"[{lo:.3g}, {hi:.3g}] n={int(m.sum())}: {counts}")
+    return f"  by start {label}: " + "; ".join(cells)
+
+
+@torch.inference_mode()
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--checkpoint", default=CHECKPOINT)
+    ap.add_argument("--level", type=int, default=21)
+    ap.add_argument("--starts", type=int, default=400)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--k", type=int, default=64, help="candidates per batched rollout")
+    ap.add_argument("--std", type=float, default=0.3, help="std of the offsets in action space")
+    ap.add_argument("--knots", default="0,40,80,150", help="steps at which the schedule's segments begin")
+    ap.add_argument("--cem-iters", type=int, default=4)
+    ap.add_argument("--elite", type=int, default=8)
+    ap.add_argument("--max-failures", type=int, default=0, help="search only the first N brace failures (0: all)")
+    ap.add_argument("--out", default="benchmarks/results/ceiling_stabilize.npz")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    _, cfg, _ = load_policy(args.checkpoint)
+    cfg = apply_overrides(cfg, ["env.sim.num_threads=1", "env.compile_mdp=false", *args.set])
+    knots = [int(x) for x in args.knots.split(",")]
+    k, nseg, nact = args.k, len(knots), 26
+    t0 = time.time()
+    d = draw_and_brace(cfg, args.starts, args.seed, args.level)
+    n = args.starts
+    brace_win = d["brace_reason"] == SUCCESS
+    print(f"target_attitude={cfg.env.target_attitude} level {args.level} seed {args.seed}: brace "
+          f"{int(brace_win.sum())}/{n} ({time.time() - t0:.0f} s)", flush=True)
+    fails = np.flatnonzero(~brace_win)
+    if args.max_failures:
+        fails = fails[: args.max_failures]
+    res = {
+        "searched": np.zeros(n, bool),
+        "a_win": np.zeros(n, bool), "a_n_win": np.zeros(n, np.int16), "a_best": np.zeros((n, nact), np.float32),
+        "a_best_reason": np.full(n, -1, np.int8), "a_best_fit": np.full(n, np.nan, np.float32),
+        "a_offsets": np.zeros((n, k, nact), np.float16), "a_wins": np.zeros((n, k), bool),
+        "b_tried": np.zeros(n, bool), "b_win": np.zeros(n, bool), "b_iters": np.zeros(n, np.int8),
+        "b_best": np.zeros((n, nseg, nact), np.float32), "b_best_reason": np.full(n, -1, np.int8),
+        "b_best_fit": np.full(n, np.nan, np.float32),
+        "solution": np.zeros((n, nseg, nact), np.float32),
+        "solution_kind": np.where(brace_win, 0, -1).astype(np.int8),
+        "best_ratios": np.zeros((n, 3), np.float32),
+        "best_reason": np.where(brace_win, SUCCESS, d["brace_reason"]).astype(np.int8),
+    }
+    env = search_env(cfg, k, args.level)
+    gen = torch.Generator().manual_seed(args.seed + 1)
+    rollouts, t_search = 0, time.time()
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    def save() -> None:
+        np.savez_compressed(out, **d, **res, knots=np.array(knots), seed=args.seed, level=args.level, k=k,
+                            std=args.std, target_attitude=cfg.env.target_attitude, rollouts=rollouts,
+                            search_s=time.time() - t_search, reasons=np.array(REASONS))
+
+    for done, i in enumerate(fails):
+        set_start(env, d["qpos"][i], d["qvel"][i])
+        offsets = args.std * torch.randn(k, nact, generator=gen)
+        offsets[0] = 0.0  # the brace itself: checks that the replicated start fails as the brace did
+        r = rollout(env, offsets[:, None, :].expand(k, nseg, nact), knots)
+        rollouts += 1
+        if int(r["reason"][0]) != int(d["brace_reason"][i]):
+            print(f"  warning: start {i} replicated ends {REASONS[int(r['reason'][0])]}, "
+                  f"brace ended {REASONS[int(d['brace_reason'][i])]}", flush=True)
+        best = int(torch.argmax(r["fit"]))
+        res["searched"][i] = True
+        res["a_win"][i], res["a_n_win"][i] = bool(r["win"].any()), int(r["win"].sum())
+        res["a_best"][i], res["a_best_reason"][i] = offsets[best], r["reason"][best]
+        res["a_best_fit"][i], res["best_ratios"][i] = r["fit"][best], r["ratios"][best]
+        res["a_offsets"][i], res["a_wins"][i] = offsets.numpy(), r["win"].numpy()
+        sol = offsets[best][None].expand(nseg, nact)
+        res["best_reason"][i] = int(r["reason"][best])
+        if res["a_win"][i]:
+            res["solution"][i], res["solution_kind"][i] = sol, 1
+        elif args.cem_iters > 0:
+            res["b_tried"][i] = True
+            mean, std = sol.clone(), torch.full((nseg, nact), args.std)
+            best_fit, best_sched, best_reason = float(r["fit"][best]), sol.clone(), int(r["reason"][best])
+            for it in range(args.cem_iters):
+                cand = mean + std * torch.randn(k, nseg, nact, generator=gen)
+                cand[0] = best_sched  # elitism: the best so far is re-evaluated (deterministic) as candidate 0
+                r = rollout(env, cand.clamp(-1.0, 1.0), knots)
+                rollouts += 1
+                order = torch.argsort(r["fit"], descending=True)
+                if float(r["fit"][order[0]]) >= best_fit:
+                    best_fit, best_sched = float(r["fit"][order[0]]), cand[order[0]].clamp(-1.0, 1.0)
+                    best_reason, res["best_ratios"][i] = int(r["reason"][order[0]]), r["ratios"][order[0]]
+                res["b_iters"][i] = it + 1
+                if bool(r["win"].any()):
+                    break
+                elite = cand[order[: args.elite]]
+                mean = 0.3 * mean + 0.7 * elite.mean(0)
+                std = (0.3 * std + 0.7 * elite.std(0)).clamp_min(0.05)
+            res["b_best"][i], res["b_best_reason"][i], res["b_best_fit"][i] = best_sched, best_reason, best_fit
+            res["b_win"][i] = best_reason == SUCCESS
+            res["best_reason"][i] = best_reason
+            if res["b_win"][i]:
+                res["solution"][i], res["solution_kind"][i] = best_sched, 2
+        b = "win" if res["b_win"][i] else "no" if res["b_tried"][i] else "-"
+        print(f"  [{done + 1}/{len(fails)}] start {i}: brace {REASONS[int(d['brace_reason'][i])]}, (a) "
+              f"{int(res['a_n_win'][i])}/{k} wins, (b) {b}"
+              f" ({int(res['b_iters'][i])} it), best {REASONS[int(res['best_reason'][i])]}; "
+              f"{rollouts} rollouts, {time.time() - t_search:.0f} s", flush=True)
+        if done % 5 == 4:
+            save()
+    save()
+    env.close()
+    searched = res["searched"]
+    a_win, b_win = res["a_win"], res["b_win"]
+    m = int(searched.sum())
+    print(f"\ntarget_attitude={cfg.env.target_attitude}, level {args.level}, seed {args.seed}, {n} starts; "
+          f"{m} brace failures searched, {rollouts} rollouts of {k} worlds, {time.time() - t_search:.0f} s search, "
+          f"{time.time() - t0:.0f} s total")
+    print(f"  brace alone: {int(brace_win.sum())}/{n} = {brace_win.mean():.3f}")
+    print(f"  searched failures solved by (a) constant offsets: {int(a_win.sum())}/{m}; by (b) schedules: "
+          f"{int(b_win.sum())}/{int(res['b_tried'].sum())} of the rest")
+    if m == len(np.flatnonzero(~brace_win)):
+        ceil_a, ceil_b = brace_win | a_win, brace_win | a_win | b_win
+        print(f"  ceiling lower bound: + (a) {int(ceil_a.sum())}/{n} = {ceil_a.mean():.3f}; + (b) "
+              f"{int(ceil_b.sum())}/{n} = {ceil_b.mean():.3f}")
+    unsolved = searched & ~a_win & ~b_win
+    names = [REASONS[int(r)] for r in res["best_reason"][unsolved]]
+    print(f"  unsolved {int(unsolved.sum())}: best candidate's end " +
+          ", ".join(f"{r} {names.count(r)}" for r in REASONS if names.count(r)))
+    groups = {"brace": brace_win, "+a": brace_win | a_win, "+b": brace_win | a_win | b_win}
+    for label, key in [("tilt from upright (deg)", "tilt_deg"), ("speed (m/s)", "speed"),
+                       ("turn rate (rad/s)", "turn"), ("x (m)", "pos_x")]:
+        print(bins(label, d[key], groups))
+    fx = {"tilt_deg": "tilt", "speed": "speed", "turn": "turn", "pos_x": "x"}
+    for i in np.flatnonzero(unsolved):
+        feats = " ".join(f"{v} {d[key][i]:.3g}" for key, v in fx.items())
+        fit = np.nanmax([res["a_best_fit"][i], res["b_best_fit"][i]])
+        ratios = " ".join(f"{x:.2f}" for x in res["best_ratios"][i])
+        print(f"  unsolved start {i}: {feats}; brace {REASONS[int(d['brace_reason'][i])]}, "
+              f"best {REASONS[int(res['best_reason'][i])]} (fit {fit:.2f}, closest v/v_min, dtheta/theta_min, "
+              f"w/w_min {ratios})")
+
+
+if __name__ == "__main__":
+    main()
