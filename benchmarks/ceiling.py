@@ -136,6 +136,38 @@ def bins(label: str, x: np.ndarray, groups: dict[str, np.ndarray]) -> str:
     return f"  by start {label}: " + "; ".join(cells)
 
 
+def transfer(cfg, args) -> None:
+    """Hold each of up to K offsets that won one start under (a) on each of the first M starts of the study."""
+    src = np.load(args.transfer)
+    solved = np.flatnonzero(src["a_win"])[: args.k]
+    lib = torch.from_numpy(src["a_best"][solved])
+    k, m = len(solved), min(args.transfer_starts, len(src["qpos"]))
+    brace = src["brace_reason"][:m] == SUCCESS
+    env = search_env(cfg, k, int(src["level"]))
+    t0 = time.time()
+    wins = np.zeros((m, k), bool)
+    for i in range(m):
+        set_start(env, src["qpos"][i], src["qvel"][i])
+        wins[i] = rollout(env, lib[:, None, :], [0])["win"].numpy()
+        if i % 10 == 9:
+            print(f"  [{i + 1}/{m}] {time.time() - t0:.0f} s", flush=True)
+    env.close()
+    own = np.arange(m)[:, None] == solved[None, :]  # an offset on the start it was found on
+    rate = wins.mean(axis=0)
+    best = int(np.argmax(rate))
+    print(f"\ntransfer: {k} offsets (each won one brace failure under (a)) held on the first {m} starts, "
+          f"{time.time() - t0:.0f} s")
+    print(f"  brace: {int(brace.sum())}/{m}; each offset: median {np.median(rate) * m:.0f}/{m}, "
+          f"best {int(wins[:, best].sum())}/{m} (offset of start {solved[best]}), worst {int(wins.sum(0).min())}/{m}")
+    print(f"  best single offset on the brace's wins {int((wins[:, best] & brace).sum())}/{int(brace.sum())}, "
+          f"on its failures {int((wins[:, best] & ~brace).sum())}/{int((~brace).sum())}")
+    any_lib = wins.any(axis=1)
+    print(f"  some offset of the library wins: {int(any_lib.sum())}/{m}; with the brace: {int((any_lib | brace).sum())}"
+          f"/{m}; brace failures won by an offset found on another start: {int((wins & ~own).any(1)[~brace].sum())}"
+          f"/{int((~brace).sum())}")
+    np.savez_compressed(Path(args.out), wins=wins, library_starts=solved, brace_win=brace, level=src["level"])
+
+
 @torch.inference_mode()
 def main() -> None:
     ap = argparse.ArgumentParser()
@@ -151,10 +183,16 @@ def main() -> None:
     ap.add_argument("--max-failures", type=int, default=0, help="search only the first N brace failures (0: all)")
     ap.add_argument("--out", default="benchmarks/results/ceiling_stabilize.npz")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--transfer", metavar="NPZ", help="instead of searching: the winning offsets of (a) in NPZ, "
+                    "each held on the first --transfer-starts starts of NPZ (a fixed posture for every start?)")
+    ap.add_argument("--transfer-starts", type=int, default=80)
     args = ap.parse_args()
     torch.set_num_threads(1)
     _, cfg, _ = load_policy(args.checkpoint)
     cfg = apply_overrides(cfg, ["env.sim.num_threads=1", "env.compile_mdp=false", *args.set])
+    if args.transfer:
+        transfer(cfg, args)
+        return
     knots = [int(x) for x in args.knots.split(",")]
     k, nseg, nact = args.k, len(knots), 26
     t0 = time.time()
