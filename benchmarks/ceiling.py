@@ -11,12 +11,17 @@ logic; only its start sampler is replaced) and evaluates K open-loop candidates 
 
 A candidate's first episode is what counts (MuJoCo is deterministic: candidate 0 of (a) is the brace itself
 and must fail as the brace did). Fitness of a failed candidate: -log of the smallest max(v / v_min,
-dtheta / theta_min, |w| / w_min) it reached, plus the longest calm run over the dwell window.
-Writes `--out` (.npz, partial every few starts) and prints the outcome by start state.
+dtheta / theta_min, |w| / w_min) it reached, plus its longest calm run as a fraction of the dwell window.
+Writes `--out` (.npz, partial every 5 searched starts: start qpos/qvel, brace outcome, every (a) offset and
+whether it won, the best schedule of (b), `solution` (segments, 26) with `solution_kind` 0 brace, 1 (a),
+2 (b), -1 none) and prints the outcome by start state. `--transfer NPZ` instead holds the winning (a)
+offsets of a finished study on its first `--transfer-starts` starts (results: docs/results/ceiling.md).
 
     python benchmarks/ceiling.py --starts 400 --seed 7 --out benchmarks/results/ceiling_stabilize.npz
     python benchmarks/ceiling.py --starts 400 --seed 7 --set env.target_attitude=fixed --max-failures 30 \
         --out benchmarks/results/ceiling_reorient.npz
+    python benchmarks/ceiling.py --transfer benchmarks/results/ceiling_stabilize.npz --transfer-starts 80 \
+        --out benchmarks/results/ceiling_transfer.npz
 """
 
 from __future__ import annotations
