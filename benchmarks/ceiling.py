@@ -18,7 +18,7 @@ whether it won, the best schedule of (b), `solution` (segments, 26) with `soluti
 offsets of a finished study on its first `--transfer-starts` starts (results: docs/results/ceiling.md).
 
     python benchmarks/ceiling.py --starts 400 --seed 7 --out benchmarks/results/ceiling_stabilize.npz
-    python benchmarks/ceiling.py --starts 400 --seed 7 --set env.target_attitude=fixed --max-failures 30 \
+    python benchmarks/ceiling.py --starts 400 --seed 7 --task reorient --max-failures 30 \
         --out benchmarks/results/ceiling_reorient.npz
     python benchmarks/ceiling.py --transfer benchmarks/results/ceiling_stabilize.npz --transfer-starts 80 \
         --out benchmarks/results/ceiling_transfer.npz
@@ -40,8 +40,9 @@ from astrostab.env import StabilizeEnv
 from astrostab.env.math import quat_angle_diff
 from astrostab.env.terminations import REASONS
 from astrostab.eval.policy import load_policy
+from astrostab.tasks import get_task
 
-CHECKPOINT = "src/astrostab/assets/policies/stabilize_cpu_start.pt"
+CHECKPOINT = "src/astrostab/assets/policies/stabilize.pt"
 SUCCESS = REASONS.index("success")
 
 
@@ -81,7 +82,7 @@ def rollout(env: StabilizeEnv, schedule: torch.Tensor, knots: list[int]) -> dict
 
 
 def search_env(cfg, k: int, level: int) -> StabilizeEnv:
-    env = StabilizeEnv(cfg.env, num_envs=k, seed=0)
+    env = StabilizeEnv(cfg.env, num_envs=k, seed=0, task=cfg.task)
     env.curriculum.pin(level)
     env._start = None
 
@@ -101,11 +102,11 @@ def set_start(env: StabilizeEnv, qpos: np.ndarray, qvel: np.ndarray) -> None:
 
 def draw_and_brace(cfg, n: int, seed: int, level: int) -> dict:
     """The env's own draw of n starts at `level` and the brace's first episode on each."""
-    env = StabilizeEnv(cfg.env, num_envs=n, seed=seed)
+    env = StabilizeEnv(cfg.env, num_envs=n, seed=seed, task=cfg.task)
     env.curriculum.pin(level)
     env.reset()
     s = env.state
-    upright = torch.tensor(cfg.env.target_quat).expand(n, 4)
+    upright = torch.tensor(get_task("reorient").target.quat_wxyz).expand(n, 4)
     out = {
         "qpos": env.sim.qpos.numpy().copy(),
         "qvel": env.sim.qvel.numpy().copy(),
@@ -188,13 +189,14 @@ def main() -> None:
     ap.add_argument("--max-failures", type=int, default=0, help="search only the first N brace failures (0: all)")
     ap.add_argument("--out", default="benchmarks/results/ceiling_stabilize.npz")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--task", choices=["stabilize", "reorient"], default="stabilize", help="whose target attitude")
     ap.add_argument("--transfer", metavar="NPZ", help="instead of searching: the winning offsets of (a) in NPZ, "
                     "each held on the first --transfer-starts starts of NPZ (a fixed posture for every start?)")
     ap.add_argument("--transfer-starts", type=int, default=80)
     args = ap.parse_args()
     torch.set_num_threads(1)
     _, cfg, _ = load_policy(args.checkpoint)
-    cfg = apply_overrides(cfg, ["env.sim.num_threads=1", "env.compile_mdp=false", *args.set])
+    cfg = apply_overrides(cfg, ["env.sim.num_threads=1", "env.compile_mdp=false", f"task={args.task}", *args.set])
     if args.transfer:
         transfer(cfg, args)
         return
@@ -204,7 +206,7 @@ def main() -> None:
     d = draw_and_brace(cfg, args.starts, args.seed, args.level)
     n = args.starts
     brace_win = d["brace_reason"] == SUCCESS
-    print(f"target_attitude={cfg.env.target_attitude} level {args.level} seed {args.seed}: brace "
+    print(f"task={cfg.task} level {args.level} seed {args.seed}: brace "
           f"{int(brace_win.sum())}/{n} ({time.time() - t0:.0f} s)", flush=True)
     fails = np.flatnonzero(~brace_win)
     if args.max_failures:
@@ -230,7 +232,7 @@ def main() -> None:
 
     def save() -> None:
         np.savez_compressed(out, **d, **res, knots=np.array(knots), seed=args.seed, level=args.level, k=k,
-                            std=args.std, target_attitude=cfg.env.target_attitude, rollouts=rollouts,
+                            std=args.std, task=cfg.task, rollouts=rollouts,
                             search_s=time.time() - t_search, reasons=np.array(REASONS))
 
     for done, i in enumerate(fails):
@@ -288,7 +290,7 @@ def main() -> None:
     searched = res["searched"]
     a_win, b_win = res["a_win"], res["b_win"]
     m = int(searched.sum())
-    print(f"\ntarget_attitude={cfg.env.target_attitude}, level {args.level}, seed {args.seed}, {n} starts; "
+    print(f"\ntask={cfg.task}, level {args.level}, seed {args.seed}, {n} starts; "
           f"{m} brace failures searched, {rollouts} rollouts of {k} worlds, {time.time() - t_search:.0f} s search, "
           f"{time.time() - t0:.0f} s total")
     print(f"  brace alone: {int(brace_win.sum())}/{n} = {brace_win.mean():.3f}")
