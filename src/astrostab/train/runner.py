@@ -248,6 +248,11 @@ def train(
     """Train with rsl_rl PPO; checkpoints, TensorBoard events and metrics.jsonl go to `run_dir` (and an MP4
     every `video_every` iterations to `run_dir/videos`)."""
     validate(cfg)
+    if logger == "wandb":  # rsl_rl builds its writer only when learning starts: fail now, not then
+        import importlib.util
+
+        if importlib.util.find_spec("wandb") is None:
+            raise ValueError("--logger wandb: the wandb package is not installed (pip install wandb)")
     run_dir = Path(run_dir)
     try:  # fail now, not after an hour, if the directory is not writable (or full)
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -272,11 +277,7 @@ def train(
     with open(run_dir / "rsl_rl.log", "a") as f:
         quiet = contextlib.nullcontext() if verbose else contextlib.redirect_stdout(f)
         with quiet:
-            try:
-                runner = Runner(env, cfg, log_dir=str(run_dir), logger=logger)  # model summary: rsl_rl.log
-            except ModuleNotFoundError as e:  # --logger wandb without the wandb package
-                env.close()
-                raise ValueError(f"--logger {logger}: {e}") from None
+            runner = Runner(env, cfg, log_dir=str(run_dir), logger=logger)  # its model summary: rsl_rl.log
     if resume:
         path, _ = latest_checkpoint(run_dir)
         runner.load(str(path))

@@ -1,0 +1,95 @@
+"""The CLI as a new user meets it: defaults in --help, run directories, bad input as one line, saved configs,
+periodic videos, the config listing."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from astrostab.cli import build_parser, main
+
+TINY = ["--set", "runner.num_steps_per_env=8", "--set", "runner.save_interval=1", "--num-envs", "4",
+        "--set", "env.sim.num_threads=1"]
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """A 1-iteration run of the default recipe, with a video at iteration 1."""
+    d = tmp_path_factory.mktemp("cli") / "run"
+    assert main(["train", "--seed", "3", "--iterations", "1", "--run-dir", str(d), "--video-every", "1", *TINY]) == 0
+    return d
+
+
+def _one_line_error(capsys, *needles):
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    for n in needles:
+        assert n in err, err
+    return err
+
+
+def test_help_of_every_command_shows_its_defaults():
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    for name, p in sub.choices.items():
+        text = p.format_help()
+        if any(a.default not in (None, False) and a.dest != "help" for a in p._actions):
+            assert "(default:" in text, f"astrostab {name} --help shows no defaults"
+
+
+def test_video_every_writes_an_mp4_into_the_run_directory(run):
+    videos = sorted((run / "videos").glob("it_*.mp4"))
+    assert [v.name for v in videos] == ["it_00001.mp4"] and videos[0].stat().st_size > 1000
+
+
+def test_eval_play_and_export_accept_a_run_directory(run, tmp_path, capsys):
+    assert main(["eval", "--checkpoint", str(run), "--seeds", "5", "--episodes", "1", "--level", "1"]) == 0
+    assert "level 1" in capsys.readouterr().out
+    assert main(["export", "--checkpoint", str(run), "--out", str(tmp_path / "exp")]) == 0
+    assert (tmp_path / "exp" / "policy_contract.json").is_file()
+
+
+def test_a_level_that_does_not_exist_is_one_line(run, capsys):
+    assert main(["eval", "--checkpoint", str(run), "--level", "99", "--episodes", "1"]) == 2
+    _one_line_error(capsys, "level 99 does not exist", "1 to 21")
+
+
+def test_an_empty_directory_is_not_a_checkpoint(tmp_path, capsys):
+    assert main(["eval", "--checkpoint", str(tmp_path)]) == 2
+    _one_line_error(capsys, str(tmp_path), "without checkpoints")
+
+
+def test_play_to_an_unwritable_path_is_one_line_before_any_work(run, capsys):
+    assert main(["play", "--checkpoint", str(run), "--out", "/proc/astrostab/episode.mp4"]) == 2
+    _one_line_error(capsys, "--out /proc/astrostab/episode.mp4")
+
+
+def test_train_from_a_saved_config(run, tmp_path, capsys):
+    again = tmp_path / "again"
+    assert main(["train", "--config", str(run / "config.json"), "--iterations", "1", "--run-dir", str(again)]) == 0
+    assert json.loads((again / "config.json").read_text()) == json.loads((run / "config.json").read_text())
+    (tmp_path / "bad.json").write_text("{not json")
+    assert main(["train", "--config", str(tmp_path / "bad.json")]) == 2
+    _one_line_error(capsys, "bad.json", "not JSON")
+
+
+def test_wandb_without_its_package_is_one_line(tmp_path, capsys):
+    import importlib.util
+
+    if importlib.util.find_spec("wandb") is None:  # with wandb installed, the run would log to W&B
+        assert main(["train", "--iterations", "1", "--run-dir", str(tmp_path / "w"), "--logger", "wandb", *TINY]) == 2
+        _one_line_error(capsys, "--logger wandb", "wandb")
+
+
+@pytest.mark.parametrize("task", ["stabilize", "reorient"])
+def test_config_lists_every_key_with_range_and_meaning(task, capsys):
+    from astrostab.config import describe
+    from astrostab.tasks import get_task
+
+    assert main(["config", "--task", task]) == 0
+    out = capsys.readouterr().out.splitlines()
+    rows = describe(get_task(task).train_cfg())
+    assert len(out) == len(rows) + 1
+    assert all(doc for *_, doc in rows), [k for k, *_, d in rows if not d]
+    assert any(line.startswith("task ") and task in line for line in out)
