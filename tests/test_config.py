@@ -354,7 +354,7 @@ def test_cpu_recipe_is_the_paper_plus_the_documented_differences():
     differences = [
         "env.sim.timestep_s=0.002", "env.sim.substeps=5", "env.actions.mode=residual",
         "env.actions.residual_center=brace", "env.actions.target_filter=0.95", "env.rewards.limb_wall_contact=0.5",
-        "env.rewards.orientation_fine_exp=4", "env.curriculum.reward_gate=false", "env.curriculum.min_success_rate=0.5",
+        "env.curriculum.reward_gate=false", "env.curriculum.min_success_rate=0.5",
         "env.curriculum.start_level=9", "runner.num_envs=256", "runner.num_steps_per_env=240",
         "runner.max_iterations=75", "runner.save_interval=25", "ppo.schedule=fixed", "ppo.learning_rate=3e-4",
         "ppo.lam=1.0", "ppo.use_clipped_value_loss=false", "ppo.critic_learning_rate=1e-3", "policy.init_std=0.3",

@@ -105,7 +105,6 @@ def test_reward_assembly_against_a_hand_computed_value():
             "lin_vel_exp": r.lin_vel_exp * math.exp(-2.0 * 0.1),
             "ang_vel_exp": r.ang_vel_exp * math.exp(-r.ang_vel_rate * 0.2),
             "orientation_exp": r.orientation_exp * math.exp(-r.orientation_rate * 0.05),
-            "orientation_fine_exp": r.orientation_fine_exp * math.exp(-((0.05 / math.radians(5.0)) ** 2)),
             "limb_wall_contact": r.limb_wall_contact * 2.0,
         }
         rows = {name: rew.ALL_TERMS.index(name) for name in expected}
@@ -176,7 +175,8 @@ def test_gymnasium_reset_seed_is_reproducible():
 
 GOLDEN = {
     # shipped policy: (end reasons of 4 final-level episodes on seed 42, hash of their recorded trajectories)
-    "stabilize.pt": ({"success": 2, "time_out": 2}, "527aa8dae1b84ec8"),
+    # exp48 (retrained without the fine attitude kernel); exp41, shipped before, hashed 527aa8dae1b84ec8
+    "stabilize.pt": ({"success": 2, "time_out": 2}, "18d8823ec684f2bc"),
     "reorient.pt": ({"success": 1, "orientation_deviation": 1, "time_out": 2}, "02ed43217c46d71f"),
 }
 

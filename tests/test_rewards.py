@@ -375,11 +375,3 @@ def test_limb_wall_contact_counts_limbs_on_the_walls():
     s.limb_wall[2] = 1.0
     torch.testing.assert_close(rew.limb_wall_contact(s), torch.tensor([0.0, 1.0, 4.0]))
     assert "limb_wall_contact" in rew.ALL_TERMS and "limb_wall_contact" not in rew.TERMS
-
-
-def test_orientation_fine_exp_is_a_gaussian_in_the_attitude_error():
-    s = _state(3)
-    s.attitude_error[:] = torch.tensor([0.0, math.radians(5.0), math.radians(10.0)])
-    out = rew.orientation_fine_exp(s, width_rad=math.radians(5.0))
-    torch.testing.assert_close(out, torch.tensor([1.0, math.exp(-1.0), math.exp(-4.0)]))
-    assert "orientation_fine_exp" in rew.EXTRA_TERMS and "orientation_fine_exp" not in rew.TERMS

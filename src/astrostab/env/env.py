@@ -113,7 +113,6 @@ class StabilizeEnv(VecEnv):
             "lin_vel_exp": {"rate": rc.lin_vel_rate},
             "ang_vel_exp": {"rate": rc.ang_vel_rate},
             "orientation_exp": {"rate": rc.orientation_rate},
-            "orientation_fine_exp": {"width_rad": math.radians(rc.orientation_fine_width_deg)},
             "joint_extension_exp": {"elbow_ids": elbow, "knee_ids": knee},
             "dof_pos_limits": {"lower": self.joint_lower, "upper": self.joint_upper},
             "limb_large_contact": {

@@ -67,12 +67,6 @@ def limb_wall_contact(s: MdpState) -> torch.Tensor:
     return s.limb_wall.sum(dim=-1)
 
 
-def orientation_fine_exp(s: MdpState, width_rad: float) -> torch.Tensor:
-    """Reward the last degrees of attitude: exp(-(dtheta / width)^2) (ours, not in Table 2), where Table 2's
-    exp(-4 dtheta) is nearly flat."""
-    return torch.exp(-torch.square(s.attitude_error / width_rad))
-
-
 TERMS = (
     "lin_vel_exp",
     "ang_vel_exp",
@@ -87,11 +81,11 @@ TERMS = (
 )
 """Table 2 rows in table order; each name is both the function here and its RewardCfg scale."""
 
-EXTRA_TERMS = ("limb_wall_contact", "orientation_fine_exp")
+EXTRA_TERMS = ("limb_wall_contact",)
 """Our optional terms (scale 0 in the paper preset)."""
 
 SAVED_TERMS_BEFORE_NAMES = (*TERMS, "limb_wall_contact", "action_magnitude", "orientation_fine_exp")
 """Rows of the episode sums in env states saved before they carried their term names (terms were only ever
-appended, so such a state holds the first rows - 1 of these); `action_magnitude` is retired."""
+appended, so such a state holds the first rows - 1 of these); the last two are retired."""
 
 ALL_TERMS = TERMS + EXTRA_TERMS

@@ -77,11 +77,6 @@ class RewardCfg:
     """Table 2 scale of ||qddot||^2 ((rad/s^2)^2)."""
     limb_wall_contact: float = bounded(0.0)
     """Ours: reward per hand/foot touching a wall, to help discover bracing."""
-    orientation_fine_exp: float = bounded(0.0, 0.0)
-    """Ours (>= 0): scale of exp(-(dtheta / orientation_fine_width_deg)^2), an attitude reward with a slope
-    near the final threshold, where Table 2's kernel is nearly flat."""
-    orientation_fine_width_deg: float = bounded(5.0, 0.0, 90.0, open_lo=True)
-    """Width of `orientation_fine_exp` (ours): Table 6's final attitude threshold."""
     lin_vel_rate: float = bounded(4.0, 0.0)
     """exp(-4 ||v||), Table 2."""
     ang_vel_rate: float = bounded(3.5, 0.0)
@@ -256,13 +251,13 @@ def cpu_env() -> EnvCfg:
 
     A residual map centred on the brace posture behind a low-pass filter, so that action 0 braces;
     2 ms physics (5 substeps, the policy still at 100 Hz), checked against 1 ms in tests/test_physics.py;
-    a bracing reward and a fine attitude kernel; the curriculum from level 9, gated on a success cohort.
+    a bracing reward; the curriculum from level 9, gated on a success cohort.
     """
     cfg = EnvCfg()
     cfg.sim.timestep_s, cfg.sim.substeps = 0.002, 5
     a = cfg.actions
     a.mode, a.residual_scale_rad, a.residual_center, a.target_filter = "residual", 0.5, "brace", 0.95
-    cfg.rewards.limb_wall_contact, cfg.rewards.orientation_fine_exp = 0.5, 4.0
+    cfg.rewards.limb_wall_contact = 0.5
     c = cfg.curriculum
     c.reward_gate, c.min_success_rate, c.start_level = False, 0.5, 9
     return cfg

@@ -174,8 +174,6 @@ ADDED_KEYS = (
     "policy.std_lin_vel_ratio",
     "policy.std_cap_scales_lr",
     "policy.actor_output_gain",
-    "env.rewards.orientation_fine_exp",
-    "env.rewards.orientation_fine_width_deg",
     "ppo.critic_learning_rate",
     "ppo.use_clipped_value_loss",
     "env.compile_mdp",
@@ -192,6 +190,8 @@ REMOVED_KEYS: dict[str, Any] = {
     "policy.actor_anchor_decay": 0.0,
     "ppo.autocast": "off",
     "env.target_quat": [1.0, 0.0, 0.0, 0.0],
+    "env.rewards.orientation_fine_exp": 0.0,
+    "env.rewards.orientation_fine_width_deg": 5.0,
 }
 """Keys removed because no preset used them and their experiments did not help (docs/experiments.md), with
 the one value a saved config may still hold for them: that value is what today's code does."""
