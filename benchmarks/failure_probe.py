@@ -7,7 +7,7 @@ reports which success condition of eq. (1) fails over their last 20 steps, and f
 they came. `--noise` adds white Gaussian noise of that std to the actions, as training samples them.
 `--by-start` splits the outcome by the start state: the tilt from upright, the speed and the turn rate.
 
-    python benchmarks/failure_probe.py --checkpoint src/astrostab/assets/policies/stabilize_cpu.pt --level 9
+    python benchmarks/failure_probe.py --checkpoint src/astrostab/assets/policies/reorient.pt --level 9
     python benchmarks/failure_probe.py --checkpoint CKPT --level 21 --zero
     python benchmarks/failure_probe.py --checkpoint CKPT --level 21 --zero --set env.actions.target_filter=0.9
 """
@@ -25,6 +25,7 @@ from astrostab.env import StabilizeEnv
 from astrostab.env.math import quat_angle_diff
 from astrostab.env.terminations import REASONS
 from astrostab.eval.policy import deterministic_actions, load_policy
+from astrostab.tasks import get_task
 
 TAIL = 20
 """Steps at the end of a time-out over which the failing condition is read."""
@@ -51,7 +52,7 @@ def main() -> None:
     env.curriculum.pin(args.level)
     obs, _ = env.reset()
     p, s = env.curriculum.params, env.state
-    upright = torch.tensor(cfg.env.target_quat).expand(n, 4)  # the fixed target: capsule-aligned
+    upright = torch.tensor(get_task("reorient").target.quat_wxyz).expand(n, 4)  # capsule-aligned
     start = {"tilt from upright (deg)": torch.rad2deg(quat_angle_diff(s.base_quat, upright)),
              "speed (m/s)": s.lin_speed.clone(), "turn rate (rad/s)": s.ang_speed.clone()}
     gen = torch.Generator().manual_seed(args.seed)
@@ -77,7 +78,7 @@ def main() -> None:
             break
     names = [REASONS[i] for i in reason.tolist()]
     who = "zero policy" if args.zero else "policy"
-    print(f"{who}, target_attitude={cfg.env.target_attitude}, level {args.level}: v_min {p.lin_vel_min_mps} m/s, "
+    print(f"{who}, task={cfg.task}, level {args.level}: v_min {p.lin_vel_min_mps} m/s, "
           f"attitude_min {p.attitude_min_deg} deg, w_min {p.ang_vel_min_radps} rad/s, noise std {args.noise}")
     for r in REASONS:
         if names.count(r):

@@ -43,17 +43,17 @@ def seconds(fn, repeats: int) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from astrostab.train.config import PRESETS
+    from astrostab.train.config import RECIPES
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
+    p.add_argument("--preset", choices=sorted(RECIPES), default="cpu")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--json", default=None, metavar="OUT")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    cfg = PRESETS[args.preset]()
+    cfg = RECIPES[args.preset]()
     r, pc, ppo = cfg.runner, cfg.policy, cfg.ppo
     oc = cfg.env.observations
     actor_sizes = [oc.actor_frames * 88, *pc.actor_hidden_dims, 26]

@@ -43,7 +43,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--w-min", type=float, default=None, help="override terminations.ang_vel_min_radps")
     ap.add_argument("--std-sweep", action="store_true", help="only the eq. (4) map at std 0, 0.02, 0.05, 0.1")
-    ap.add_argument("--judge", default=None, help="override terminations.ang_vel_judge")
+    ap.add_argument("--task", default="reorient", help="whose target attitude (reorient: what the logged probes used)")
     ap.add_argument("--phi", type=float, default=0.0, help="AR(1) noise correlation (0: white, as rsl_rl)")
     ap.add_argument(
         "--variant", action="append", default=None, metavar="MODE:SCALE:STD:FILTER",
@@ -55,8 +55,7 @@ def main() -> None:
         variants = [(m, float(a), float(b), float(c)) for m, a, b, c in (v.split(":") for v in args.variant)]
     torch.set_num_threads(1)
     level = args.level if args.level in ("final",) else int(args.level)
-    judge = args.judge or paper().terminations.ang_vel_judge
-    print(f"level {level}, {args.envs} envs x {args.steps} steps, judge {judge}, noise phi {args.phi}")
+    print(f"task {args.task}, level {level}, {args.envs} envs x {args.steps} steps, noise phi {args.phi}")
     for mode, scale, std, filt in variants:
         cfg = paper()
         cfg.actions.mode = mode
@@ -65,9 +64,7 @@ def main() -> None:
         cfg.actions.target_filter = filt
         if args.w_min is not None:
             cfg.terminations.ang_vel_min_radps = args.w_min
-        if args.judge is not None:
-            cfg.terminations.ang_vel_judge = args.judge
-        env = make_env(num_envs=args.envs, seed=0, cfg=cfg)
+        env = make_env(args.task, num_envs=args.envs, seed=0, cfg=cfg)
         env.curriculum.pin(level)
         env.reset()
         gen = torch.Generator().manual_seed(0)

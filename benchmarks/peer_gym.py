@@ -97,7 +97,7 @@ class PeerStabilizeEnv(gym.Env):
         self.lower, self.upper = idx.joint_lower, idx.joint_upper
         self.mid, self.half = 0.5 * (idx.joint_upper + idx.joint_lower), 0.5 * (idx.joint_upper - idx.joint_lower)
         self.nominal = nominal_qpos(self.model, idx)
-        self.target = np.array(cfg.target_quat)
+        self.target = np.array([1.0, 0.0, 0.0, 0.0])  # a fixed upright target (task reorient)
         self.target_conj = self.target * np.array([1.0, -1.0, -1.0, -1.0])
         half = np.array(CAPSULE_INTERIOR_M) / 2
         self.bounds = (-half + cfg.terminations.bounds_margin_m, half - cfg.terminations.bounds_margin_m)
@@ -217,10 +217,8 @@ class PeerStabilizeEnv(gym.Env):
     def _reason(self, st: dict[str, Any], diverged: bool) -> str | None:
         lv, tc = self.level, self.term
         self.ang_window.append(st["ang_speed"])
-        ang = float(np.mean(self.ang_window)) if tc.ang_vel_judge == "window_mean" else st["ang_speed"]
+        ang = float(np.mean(self.ang_window))  # ||w|| judged over the dwell window, as the env does
         calm = st["lin_speed"] <= lv.lin_vel_min_mps and st["attitude_error"] <= lv.attitude_min_rad
-        if tc.ang_vel_judge == "instant":
-            calm = calm and ang <= lv.ang_vel_min_radps
         self.stable = self.stable + 1 if calm else 0
         flags = (
             diverged,
@@ -327,7 +325,7 @@ def check_equivalence(num_envs: int = 4, steps: int = 5, seed: int = 3) -> dict[
     from astrostab.env import StabilizeEnv
     from astrostab.train.config import cpu
 
-    env = StabilizeEnv(cpu().env, num_envs=num_envs, seed=seed)
+    env = StabilizeEnv(cpu().env, num_envs=num_envs, seed=seed, task="reorient")  # the peer holds upright
     gen = torch.Generator().manual_seed(seed)
     with torch.inference_mode():
         for _ in range(steps):
@@ -389,7 +387,7 @@ def run(
             actions = np.clip(rng.normal(0.0, ACTION_STD, (BANK, n, 26)), -1.0, 1.0).astype(np.float32)
             cfg = apply_physics(cpu().env, physics)
             cfg.sim.num_threads = nthread
-            ours = GymVectorEnv(StabilizeEnv(cfg, num_envs=n, seed=seed))
+            ours = GymVectorEnv(StabilizeEnv(cfg, num_envs=n, seed=seed, task="reorient"), autoreset_mode="same_step")
             ours.reset(seed=seed)
             sync = make_sync(xml, n, seed, physics)
             sync.reset(seed=seed)

@@ -5,7 +5,7 @@ training) on `--envs` envs pinned at `--level`, and reports the success fraction
 episode each env plays (a cohort, so quick successes do not bias it). If training's std gives
 about 0 while std 0 gives a useful rate, the curriculum gate never sees what the policy can do.
 
-    python benchmarks/policy_noise_probe.py --checkpoint src/astrostab/assets/policies/stabilize_cpu.pt \
+    python benchmarks/policy_noise_probe.py --checkpoint src/astrostab/assets/policies/reorient.pt \
         --level 9 --stds 0 0.05 0.1 0.2
 """
 

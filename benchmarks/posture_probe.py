@@ -34,14 +34,12 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--ramp-s", type=float, default=0.5)
     ap.add_argument("--posture", action="append", default=None, choices=sorted(POSTURES))
-    ap.add_argument("--judge", default=None, help="override terminations.ang_vel_judge")
+    ap.add_argument("--task", default="reorient", help="whose target attitude (reorient: what the logged probes used)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     for name in args.posture or ["nominal", "brace"]:
         cfg = paper()
-        if args.judge:
-            cfg.terminations.ang_vel_judge = args.judge
-        env = make_env(num_envs=args.envs, seed=0, cfg=cfg)
+        env = make_env(args.task, num_envs=args.envs, seed=0, cfg=cfg)
         env.curriculum.pin(args.level)
         env.reset()
         goal = posture_actions(env, name)

@@ -20,7 +20,7 @@ import torch
 from astrostab.bench import ReplayPhysics, apply_physics, random_actions
 from astrostab.env import StabilizeEnv
 from astrostab.env.state import derive
-from astrostab.tasks.config import PRESETS
+from astrostab.tasks.config import paper_env
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--physics", choices=["paper", "cpu"], default="paper")
     args = p.parse_args(argv)
-    cfg = apply_physics(PRESETS["paper"](), args.physics)
+    cfg = apply_physics(paper_env(), args.physics)
     cfg.sim.num_threads = args.threads
     n = args.envs
     env = StabilizeEnv(cfg, num_envs=n, seed=0)

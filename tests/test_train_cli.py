@@ -325,29 +325,3 @@ def test_critic_probe_reads_a_training_checkpoint(tmp_path, monkeypatch, capsys)
     runpy.run_path(str(script), run_name="__main__")
     out = capsys.readouterr().out
     assert "explained variance" in out and "mean V" in out
-
-
-def test_held_noise_is_constant_within_an_episode_and_renewed_when_it_ends():
-    """policy.noise_hold_steps=0: a = mu + std * eps with one eps per episode (mu is 0 at actor_output_gain 0)."""
-    from astrostab.env import StabilizeEnv
-    from astrostab.train.config import cpu
-    from astrostab.train.runner import Runner
-
-    cfg = cpu()
-    cfg.runner.num_envs, cfg.runner.num_steps_per_env, cfg.env.sim.num_threads = 4, 8, 1
-    cfg.policy.noise_hold_steps, cfg.policy.std_lin_vel_ratio, cfg.policy.std_cap_scales_lr = 0, 0.0, False
-    env = StabilizeEnv(cfg.env, num_envs=4, seed=0, task=cfg.task)
-    try:
-        runner = Runner(env, cfg, log_dir=None)
-        obs, acts = env.get_observations(), []
-        for t in range(4):
-            if t == 2:
-                env.episode_length_buf[1] = env.max_episode_length - 1  # env 1's episode ends at step 2
-            a = runner.alg.act(obs)
-            acts.append(a.clone())
-            obs, rew, dones, extras = env.step(a)
-            runner.alg.process_env_step(obs, rew, dones, extras)
-        assert torch.equal(acts[0], acts[2]) and float(acts[0].abs().mean()) > 0.05, "held, not zero"
-        assert torch.equal(acts[3][0], acts[0][0]) and not torch.equal(acts[3][1], acts[0][1]), "renewed at the end"
-    finally:
-        env.close()

@@ -42,9 +42,6 @@ class PolicyCfg:
     policy's mean at action 0, the action map's centre, and PPO learns corrections to it."""
     obs_normalization: bool = True
     """Running mean/std normalization of observations (rsl_rl EmpiricalNormalization; paper silent)."""
-    noise_hold_steps: int = bounded(1, 0, 100_000)
-    """Ours. Exploration noise eps of a = mu + std * eps is drawn anew every this many steps (1: white noise, as
-    rsl_rl) and held in between; 0 holds it for the whole episode, so an episode explores one posture offset."""
 
     def check(self, prefix: str) -> None:
         if self.std_lin_vel_ratio > 0.0 and self.final_std == 0.0:
@@ -179,7 +176,6 @@ ADDED_KEYS = (
     "env.compile_mdp",
     "env.sim.backend",
     "task",
-    "policy.noise_hold_steps",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 
@@ -192,6 +188,7 @@ REMOVED_KEYS: dict[str, Any] = {
     "env.target_quat": [1.0, 0.0, 0.0, 0.0],
     "env.rewards.orientation_fine_exp": 0.0,
     "env.rewards.orientation_fine_width_deg": 5.0,
+    "policy.noise_hold_steps": 1,
 }
 """Keys removed because no preset used them and their experiments did not help (docs/experiments.md), with
 the one value a saved config may still hold for them: that value is what today's code does."""
@@ -285,7 +282,6 @@ def rsl_rl_dict(cfg: TrainCfg) -> dict[str, Any]:
         "class_name": "astrostab.train.ppo:AstroPPO",  # rsl_rl's PPO with our departures, each a key below
         **to_dict(a),
         "actor_output_gain": p.actor_output_gain,
-        "noise_hold_steps": p.noise_hold_steps,
         "std_schedule": {k: getattr(p, k) for k in STD_SCHEDULE_KEYS} if p.final_std > 0.0 else None,
     }
     return {

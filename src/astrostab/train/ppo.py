@@ -21,13 +21,9 @@ class AstroPPO(PPO):
         critic_learning_rate: float = 0.0,
         actor_output_gain: float = 1.0,
         std_schedule: dict | None = None,
-        noise_hold_steps: int = 1,
         **kwargs,
     ) -> None:
         super().__init__(*args, **kwargs)
-        self.noise_hold_steps = noise_hold_steps
-        self._eps: torch.Tensor | None = None  # held standard-normal noise, (num_envs, num_actions)
-        self._held = None  # steps each env's eps has been held
         self.critic_learning_rate = critic_learning_rate
         self.std_schedule = std_schedule  # PolicyCfg fields of the std schedule (TrainCfg -> rsl_rl_dict)
         if actor_output_gain != 1.0:  # a resumed run loads its weights over this
@@ -41,37 +37,6 @@ class AstroPPO(PPO):
                  {"params": list(self.critic.parameters()), "lr": critic_learning_rate}],
                 lr=self.learning_rate,
             )
-
-    def act(self, obs):
-        """rsl_rl's act; with `noise_hold_steps` != 1 the action is mu + std * eps with eps held over steps.
-
-        Each held eps is standard normal, so every action is still distributed as the policy says and its
-        log-probability is the one PPO's ratio needs; only the noise's correlation in time changes."""
-        actions = super().act(obs)
-        if self.noise_hold_steps == 1:
-            return actions
-        mean, std = self.transition.distribution_params[:2]
-        if self._eps is None:
-            self._eps = torch.randn_like(mean)
-            self._held = torch.zeros(mean.shape[0], dtype=torch.long, device=mean.device)
-        actions = (mean + std * self._eps).detach()
-        self.transition.actions = actions
-        self.transition.actions_log_prob = self.actor.get_output_log_prob(actions).detach()
-        return actions
-
-    def process_env_step(self, obs, rewards, dones, extras) -> None:
-        """rsl_rl's bookkeeping, then a new eps for envs whose episode ended or whose hold ran out."""
-        super().process_env_step(obs, rewards, dones, extras)
-        if self._eps is None:
-            return
-        self._held += 1
-        renew = dones.bool()
-        if self.noise_hold_steps > 1:
-            renew |= self._held >= self.noise_hold_steps
-        ids = renew.nonzero().squeeze(-1)
-        if ids.numel():
-            self._eps[ids] = torch.randn(len(ids), self._eps.shape[1], device=self._eps.device)
-            self._held[ids] = 0
 
     def set_learning_rate(self, lr: float) -> None:
         """The actor's rate (and the critic's, unless it has its own group), as rsl_rl logs it."""
