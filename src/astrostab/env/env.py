@@ -1,6 +1,6 @@
-"""The stabilize task as a batched environment implementing rsl_rl's VecEnv contract.
+"""The robot astronaut's MDP as a batched environment on the generic core (`env/core.py`, rsl_rl's VecEnv).
 
-One `step()` in a fixed order (DESIGN.md):
+One `step()` in the core's fixed order (docs/architecture.md), filled in here:
   1. check actions (NaN/Inf fails loudly: they came from the policy), map to targets by eq. (4)
   2. physics: one rollout call of 10 substeps for all worlds; diverged worlds flagged
   3. derive the MDP state from qpos, qvel, sensordata
@@ -18,21 +18,14 @@ from collections import deque
 
 import numpy as np
 import torch
-from rsl_rl.env import VecEnv
-from tensordict import TensorDict
 
 from astrostab.config import ConfigError, validate
 from astrostab.env import actions as act
 from astrostab.env import rewards as rew
 from astrostab.env import terminations as term
+from astrostab.env.core import BatchedEnv
 from astrostab.env.curriculum import Curriculum, SuccessCohort
-from astrostab.env.observations import (
-    ACTOR_FRAME_DIM,
-    CRITIC_FRAME_DIM,
-    FrameStack,
-    actor_frame,
-    critic_frame,
-)
+from astrostab.env.observations import ACTOR_FRAME_DIM, CRITIC_FRAME_DIM, actor_frame, critic_frame
 from astrostab.env.randomization import nominal_fallback, sample_starts
 from astrostab.env.state import SensorIndex, allocate, derive
 from astrostab.robot import CAPSULE_INTERIOR_M, NUM_JOINTS, load_model, nominal_qpos, posture_targets, resolve_index
@@ -50,7 +43,7 @@ def _all_finite(x: torch.Tensor) -> bool:
     return math.isfinite(float(x.sum())) or bool(torch.isfinite(x).all())
 
 
-class StabilizeEnv(VecEnv):
+class StabilizeEnv(BatchedEnv):
     """N robot astronauts in N capsules; observations are TensorDict groups `actor` and `critic`.
 
     The MDP is the same for every task; `task` (astrostab.tasks) only says which attitude must be held.
@@ -62,24 +55,22 @@ class StabilizeEnv(VecEnv):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ConfigError(f"num_envs must be an int >= 1, got {num_envs!r}")
         self.cfg = cfg
-        self.num_envs = num_envs
+        oc = cfg.observations
+        self._init_core(num_envs, device, {"actor": (oc.actor_frames, ACTOR_FRAME_DIM),
+                                           "critic": (oc.critic_frames, CRITIC_FRAME_DIM)})
         self.num_actions = NUM_JOINTS
-        self.device = device
         self.seed = seed
         self.model = load_model(timestep_s=cfg.sim.timestep_s)
         self.index = resolve_index(self.model)
         self.sim = make_sim(cfg.sim, self.model, self.index, num_envs)
         self.dt = self.sim.dt
         self.max_episode_length = cfg.terminations.episode_length_steps
-        self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=device)
         self.generator = torch.Generator().manual_seed(seed)
         self._build_constants()
         self.state = allocate(num_envs, NUM_JOINTS, torch.tensor(self.task.target.quat_wxyz), device)
         self.curriculum = Curriculum(cfg.curriculum, self._curriculum_scales(), cfg.terminations.ang_vel_min_radps)
         self._build_buffers()
         self._target_from_start = self.task.target.mode == "start"  # read on every reset
-        self.keep_final_obs = False
-        """Put the last observation and base state of finished envs in extras (Gymnasium, recording)."""
         self.reset()
         self._sync_thresholds()
         if cfg.compile_mdp:
@@ -142,11 +133,9 @@ class StabilizeEnv(VecEnv):
         return (self.reward_scales["lin_vel_exp"], self.reward_scales["orientation_exp"])
 
     def _build_buffers(self) -> None:
-        n, dev, oc = self.num_envs, self.device, self.cfg.observations
-        self.actor_stack = FrameStack(n, oc.actor_frames, ACTOR_FRAME_DIM, dev)
-        self.critic_stack = FrameStack(n, oc.critic_frames, CRITIC_FRAME_DIM, dev)
-        self._actor_frame = torch.zeros(n, ACTOR_FRAME_DIM, device=dev)
-        self._critic_frame = torch.zeros(n, CRITIC_FRAME_DIM, device=dev)
+        n, dev = self.num_envs, self.device
+        self.actor_stack, self.critic_stack = self.stacks["actor"], self.stacks["critic"]
+        self._actor_frame, self._critic_frame = self.frame_bufs["actor"], self.frame_bufs["critic"]
         self.rew_buf = torch.zeros(n, device=dev)
         self._term_values = torch.zeros(len(self._terms), n, device=dev)
         self._targets_buf = self.joint_nominal.expand(n, -1).clone()  # filtered targets (actions.target_filter)
@@ -157,7 +146,6 @@ class StabilizeEnv(VecEnv):
         self.success_history: deque[bool] = deque(maxlen=SUCCESS_WINDOW)
         self.cohort = SuccessCohort(n, dev)  # what the curriculum's success gate reads (not the last 50)
         self.termination_counts = dict.fromkeys(term.REASONS, 0)
-        self.common_step_counter = 0
         self._slot = torch.zeros(1, dtype=torch.long, device=dev)  # the dwell window's column of this step
         self._thresholds = torch.zeros(5, device=dev)  # see _sync_thresholds
         self._thresholds_of = None
@@ -165,75 +153,46 @@ class StabilizeEnv(VecEnv):
         # the step's parts, bound once: eager methods, or their compiled versions (`_compile_mdp`)
         self._step_derive, self._step_evaluate, self._step_frames = self._derive_all, self._evaluate, self._frames
 
-    # ------------------------------------------------------------------ VecEnv contract
-    def get_observations(self) -> TensorDict:
-        """Current observations: `actor` (N, 15 * 88) and `critic` (N, 3 * 99), oldest frame first."""
-        return TensorDict(
-            {"actor": self.actor_stack.current, "critic": self.critic_stack.current},
-            batch_size=[self.num_envs],
-            device=self.device,
-        )
-
-    def reset(self) -> tuple[TensorDict, dict]:
-        """Reset every env (new random starts at the current curriculum level)."""
+    # ------------------------------------------------------------------ the core's hooks (env/core.py)
+    def _on_full_reset(self) -> None:
         self.cohort.restart()  # abandoned episodes must not count for the success gate
-        self._reset_envs(torch.arange(self.num_envs, device=self.device))
-        self._refresh_observations(torch.arange(self.num_envs, device=self.device))
-        return self.get_observations(), {}
 
-    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
-        """Apply actions (N, 26) in [-1, 1]; returns observations, rewards (N,), dones (N,), extras."""
-        # torch's OpenMP workers busy-wait after each op and would steal the cores MuJoCo's rollout
-        # threads need; the MDP maths on (N, <100) tensors gains nothing from them.
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            return self._step(actions)
-        finally:
-            torch.set_num_threads(threads)
-
-    def _step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+    def _act(self, actions: torch.Tensor) -> torch.Tensor:
+        """Check and clip the actions, map them to joint targets, step the backend: diverged (N,)."""
         self._check_actions(actions)
         s = self.state
         s.last_last_actions.copy_(s.last_actions)
         s.last_actions.copy_(s.actions)
         torch.clamp(actions.to(self.device), -1.0, 1.0, out=s.actions)
         s.joint_vel_prev.copy_(s.joint_vel)
-        diverged = self.sim.step(self._targets(s.actions)).to(self.device)
+        return self.sim.step(self._targets(s.actions)).to(self.device)
+
+    def _post_physics(self, diverged: torch.Tensor) -> None:
+        """The MDP state of every env; a diverged world's is zeroed."""
         if self._fused:  # once per step: every compiled part reads the same tensors
             self._fused["derive"].check_bindings()
         self._step_derive()
         if bool(diverged.any()):
-            s.sanitize_(diverged)
-        self.common_step_counter += 1
+            self.state.sanitize_(diverged)
+
+    def _evaluate_step(self) -> tuple[torch.Tensor, torch.Tensor]:
         self._slot.fill_(self.common_step_counter % self.dwell_steps)
         self._sync_thresholds()
-        time_outs, dones = self._step_evaluate()
-        extras = {"time_outs": time_outs, "log": self._log_step()}
-        done_ids = dones.nonzero(as_tuple=False).squeeze(-1)
-        # one frame per env per step, computed after the resets: a reset env's first frame is its start state
-        if done_ids.numel() > 0:
-            if self.keep_final_obs:
-                extras.update(self._final_observations(done_ids))
-            extras["log"].update(self._finish_episodes(done_ids))
-            self._reset_envs(done_ids)
-            if self._fused:  # every row again: a fused call beats an eager gather of the reset rows
-                self._step_derive()
-            else:
-                derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index, done_ids)
-        self._step_frames()
-        self.actor_stack.push(self._actor_frame)
-        self.critic_stack.push(self._critic_frame)
-        if done_ids.numel() > 0:
-            self.actor_stack.reset(done_ids, self._actor_frame[done_ids])
-            self.critic_stack.reset(done_ids, self._critic_frame[done_ids])
+        return self._step_evaluate()
+
+    def _derive_reset(self, ids: torch.Tensor) -> None:
+        """The MDP state of freshly reset envs `ids` (all rows at once where the step is compiled)."""
+        if self._fused and ids.numel() < self.num_envs:  # a fused call beats an eager gather of the reset rows
+            self._step_derive()
+        else:
+            derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index, ids)
+
+    def _after_step(self, log: dict) -> None:
         if self.success_history:
-            extras["log"]["Metrics/success_rate_50"] = self.success_rate
+            log["Metrics/success_rate_50"] = self.success_rate
         if self.curriculum.maybe_advance(self.cohort.rate):
-            extras["log"]["Curriculum/advanced"] = 1.0
+            log["Curriculum/advanced"] = 1.0
             self.cohort.restart()
-        self._check_outputs()
-        return self.get_observations(), self.rew_buf, dones, extras
 
     # ------------------------------------------------------------------ step parts
     def _derive_all(self) -> None:
@@ -375,20 +334,7 @@ class StabilizeEnv(VecEnv):
             "final_state": {name: getattr(s, name)[ids].clone() for name in names},
         }
 
-    def _refresh_observations(self, ids: torch.Tensor) -> None:
-        """Clear the stacks of freshly reset envs `ids` and start them with their first frame."""
-        derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index, ids)
-        actor_frame(self.state, self._actor_frame, self.joint_nominal)
-        critic_frame(self.state, self._actor_frame, self._critic_frame)
-        self.actor_stack.reset(ids, self._actor_frame[ids])
-        self.critic_stack.reset(ids, self._critic_frame[ids])
-
     # ------------------------------------------------------------------ episodes and resets
-    def reset_envs(self, ids: torch.Tensor) -> None:
-        """Start new episodes in envs `ids` now (adapters that reset outside `step()`, e.g. Gymnasium's NEXT_STEP)."""
-        self._reset_envs(ids)
-        self._refresh_observations(ids)
-
     def _finish_episodes(self, ids: torch.Tensor) -> dict:
         """Per-term episode sums, end reasons, success-rate window and curriculum statistics."""
         sums = self.episode_sums[:, ids]  # (terms + 1, k): one gather for every row
@@ -484,12 +430,9 @@ class StabilizeEnv(VecEnv):
             "cohort": self.cohort.state_dict(),
             "success_history": list(self.success_history),
             "termination_counts": dict(self.termination_counts),
-            "common_step_counter": self.common_step_counter,
             "generator": self.generator.get_state(),
             **self.sim.state_dict(),
-            "episode_length_buf": self.episode_length_buf.clone(),
-            "actor_stack": self.actor_stack.current.clone(),
-            "critic_stack": self.critic_stack.current.clone(),
+            **self._core_state_dict(),
             "history": torch.stack([st.actions, st.last_actions, st.last_last_actions, st.joint_vel_prev]).clone(),
             "stable_steps": self.stable_steps.clone(),
             "ang_window": self._ang_window.clone(),
@@ -510,12 +453,9 @@ class StabilizeEnv(VecEnv):
             self.cohort.restart()
         self.success_history = deque(state["success_history"], maxlen=SUCCESS_WINDOW)
         self.termination_counts = dict(state["termination_counts"])
-        self.common_step_counter = int(state["common_step_counter"])
         self.generator.set_state(state["generator"])
         self.sim.load_state_dict(state)
-        self.episode_length_buf.copy_(state["episode_length_buf"])
-        self.actor_stack.load(state["actor_stack"])
-        self.critic_stack.load(state["critic_stack"])
+        self._load_core_state_dict(state)
         st = self.state
         for t, v in zip((st.actions, st.last_actions, st.last_last_actions, st.joint_vel_prev), state["history"],
                         strict=True):
