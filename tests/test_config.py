@@ -359,7 +359,7 @@ def test_cpu_recipe_is_the_paper_plus_the_documented_differences():
         "runner.max_iterations=75", "runner.save_interval=25", "ppo.schedule=fixed", "ppo.learning_rate=3e-4",
         "ppo.lam=1.0", "ppo.use_clipped_value_loss=false", "ppo.critic_learning_rate=1e-3", "policy.init_std=0.3",
         "policy.final_std=0.2", "policy.std_anneal_iterations=200", "policy.std_lin_vel_ratio=5",
-        "policy.actor_output_gain=0",
+        "policy.std_cap_scales_lr=true", "policy.actor_output_gain=0",
     ]
     for task in ("stabilize", "reorient"):
         assert to_dict(validate(cpu(task))) == to_dict(apply_overrides(paper(task), differences))

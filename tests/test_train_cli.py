@@ -103,6 +103,29 @@ def test_std_cap_follows_the_levels_velocity_threshold(tmp_path, capsys):
     assert "policy.std_lin_vel_ratio" in err and "policy.final_std" in err
 
 
+def test_learning_rate_follows_the_std_cap(tmp_path, capsys):
+    from astrostab.train.config import PolicyCfg, scheduled_learning_rate
+
+    cfg = PolicyCfg(init_std=0.3, final_std=0.2, std_anneal_iterations=4, std_lin_vel_ratio=5.0,
+                    std_cap_scales_lr=True)
+    assert scheduled_learning_rate(cfg, 1e-4, 4, 0.04) == pytest.approx(1e-4), "level 8: the cap does not bind"
+    assert scheduled_learning_rate(cfg, 1e-4, 4, 0.01) == pytest.approx(2.5e-5), "level 9: 1e-4 x 0.05 / 0.2"
+    run = tmp_path / "run"
+    sets = ["--set", "ppo.schedule=fixed", "--set", "ppo.learning_rate=1e-4", "--set", "policy.init_std=0.3",
+            "--set", "policy.final_std=0.2", "--set", "policy.std_lin_vel_ratio=5",
+            "--set", "policy.std_cap_scales_lr=true", "--set", "env.curriculum.start_level=9"]
+    assert _train(run, 2, *sets) == 0
+    rows = _rows(run)
+    assert [round(r["action_std"], 6) for r in rows] == [0.05, 0.05]
+    uncapped = [0.3, 0.3 - 0.1 / 100]  # paper(): PolicyCfg's 100-iteration anneal
+    assert [r["learning_rate"] for r in rows] == pytest.approx([1e-4 * 0.05 / u for u in uncapped])
+    # it scales a fixed rate: with the adaptive schedule it is a config error naming both keys
+    assert main(["train", "--preset", "cpu", "--set", "ppo.schedule=adaptive", "--set", "ppo.critic_learning_rate=0",
+                 "--iterations", "1", "--run-dir", str(tmp_path / "bad")]) != 0
+    err = capsys.readouterr().err
+    assert "policy.std_cap_scales_lr" in err and "ppo.schedule" in err
+
+
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
     run = tmp_path_factory.mktemp("ck")

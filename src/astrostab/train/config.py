@@ -34,6 +34,9 @@ class PolicyCfg:
     std_lin_vel_ratio: float = bounded(0.0, 0.0, 1000.0)
     """Ours. > 0: the annealed std is capped at this times the current level's v_min (s/m x action units),
     because noise jitters the torso in proportion to its size. Needs `final_std` > 0."""
+    std_cap_scales_lr: bool = False
+    """Ours. Where `std_lin_vel_ratio` caps the std, scale the fixed learning rate by capped / uncapped std, so
+    that a step's KL stays what it was before the cap. Needs `std_lin_vel_ratio` > 0 and `ppo.schedule=fixed`."""
     actor_output_gain: float = bounded(1.0, 0.0, 1.0)
     """Ours. Scales the initial weights and bias of the actor's output layer (1: rsl_rl's init); 0 starts the
     policy's mean at action 0, the action map's centre, and PPO learns corrections to it."""
@@ -45,6 +48,11 @@ class PolicyCfg:
             raise ConfigError(
                 f"config key '{prefix}.std_lin_vel_ratio' is {self.std_lin_vel_ratio}, which caps an annealed std, "
                 f"so '{prefix}.final_std' must be > 0 (got 0: the std is learned)"
+            )
+        if self.std_cap_scales_lr and self.std_lin_vel_ratio == 0.0:
+            raise ConfigError(
+                f"config key '{prefix}.std_cap_scales_lr' is true, which follows the std cap, "
+                f"so '{prefix}.std_lin_vel_ratio' must be > 0 (got 0: no cap)"
             )
 
 
@@ -118,6 +126,11 @@ class TrainCfg:
 
         if self.task not in TASKS:
             raise ConfigError(f"config key 'task' = {self.task!r}; allowed values {sorted(TASKS)}")
+        if self.policy.std_cap_scales_lr and self.ppo.schedule != "fixed":
+            raise ConfigError(
+                "config key 'policy.std_cap_scales_lr' is true, which scales a fixed learning rate, "
+                f"so 'ppo.schedule' must be 'fixed' (got '{self.ppo.schedule}')"
+            )
         if self.ppo.critic_learning_rate > 0.0 and self.ppo.schedule != "fixed":
             raise ConfigError(
                 "config key 'ppo.critic_learning_rate' is > 0, a fixed rate for the critic, "
@@ -139,7 +152,7 @@ def cpu(task: str = "stabilize") -> TrainCfg:
     a.schedule, a.learning_rate, a.lam = "fixed", 3e-4, 1.0
     a.use_clipped_value_loss, a.critic_learning_rate = False, 1e-3
     p.init_std, p.final_std, p.std_anneal_iterations = 0.3, 0.2, 200
-    p.std_lin_vel_ratio = 5.0
+    p.std_lin_vel_ratio, p.std_cap_scales_lr = 5.0, True
     p.actor_output_gain = 0.0
     return cfg
 
@@ -156,6 +169,7 @@ ADDED_KEYS = (
     "env.actions.residual_center",
     "env.curriculum.reward_gate",
     "policy.std_lin_vel_ratio",
+    "policy.std_cap_scales_lr",
     "policy.actor_output_gain",
     "ppo.critic_learning_rate",
     "ppo.use_clipped_value_loss",
@@ -175,7 +189,6 @@ REMOVED_KEYS: dict[str, Any] = {
     "env.rewards.orientation_fine_exp": 0.0,
     "env.rewards.orientation_fine_width_deg": 5.0,
     "policy.noise_hold_steps": 1,
-    "policy.std_cap_scales_lr": False,
 }
 """Keys removed because no preset used them and their experiments did not help (docs/experiments.md), with
 the one value a saved config may still hold for them: that value is what today's code does."""
@@ -232,7 +245,18 @@ def scheduled_std(cfg: PolicyCfg, iteration: int, lin_vel_min_mps: float | None 
     return std
 
 
-STD_SCHEDULE_KEYS = ("init_std", "final_std", "std_anneal_iterations", "std_lin_vel_ratio")
+def scheduled_learning_rate(
+    cfg: PolicyCfg, learning_rate: float, iteration: int, lin_vel_min_mps: float | None = None
+) -> float:
+    """The fixed actor rate for `iteration`: `learning_rate`, scaled by capped / uncapped std where
+    `std_cap_scales_lr` is on and the level's cap binds."""
+    if not cfg.std_cap_scales_lr or lin_vel_min_mps is None:
+        return learning_rate
+    # the config checks guarantee an annealed std (final_std > 0) with init_std > 0, so both are > 0
+    return learning_rate * scheduled_std(cfg, iteration, lin_vel_min_mps) / scheduled_std(cfg, iteration)
+
+
+STD_SCHEDULE_KEYS = ("init_std", "final_std", "std_anneal_iterations", "std_lin_vel_ratio", "std_cap_scales_lr")
 
 
 def rsl_rl_dict(cfg: TrainCfg) -> dict[str, Any]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 from rsl_rl.algorithms import PPO
 
-from astrostab.train.config import PolicyCfg, scheduled_std
+from astrostab.train.config import PolicyCfg, scheduled_learning_rate, scheduled_std
 
 
 class AstroPPO(PPO):
@@ -45,12 +45,16 @@ class AstroPPO(PPO):
         for group, rate in zip(self.optimizer.param_groups, (lr, critic), strict=False):  # 1 or 2 groups
             group["lr"] = rate
 
-    def apply_schedule(self, iteration: int, lin_vel_min_mps: float) -> None:
-        """Set the std of `iteration`'s rollout (policy.final_std's anneal, capped by the level's v_min); no-op for
-        a learned std."""
-        std = None if self.std_schedule is None else scheduled_std(PolicyCfg(**self.std_schedule), iteration,
-                                                                    lin_vel_min_mps)
+    def apply_schedule(self, iteration: int, lin_vel_min_mps: float, base_learning_rate: float) -> None:
+        """Set the std of `iteration`'s rollout (policy.final_std's anneal, capped by the level's v_min) and the
+        actor's rate that follows the cap (policy.std_cap_scales_lr); no-op for a learned std."""
+        if self.std_schedule is None:
+            return
+        policy = PolicyCfg(**self.std_schedule)
+        std = scheduled_std(policy, iteration, lin_vel_min_mps)
         if std is None:
             return
         with torch.no_grad():
             self.actor.distribution.std_param.fill_(std)
+        if policy.std_cap_scales_lr:
+            self.set_learning_rate(scheduled_learning_rate(policy, base_learning_rate, iteration, lin_vel_min_mps))
