@@ -93,3 +93,12 @@ def test_config_lists_every_key_with_range_and_meaning(task, capsys):
     assert len(out) == len(rows) + 1
     assert all(doc for *_, doc in rows), [k for k, *_, d in rows if not d]
     assert any(line.startswith("task ") and task in line for line in out)
+
+
+def test_table3_puts_the_papers_figure_beside_ours():
+    from astrostab.eval.protocol import table3
+
+    res = {"policy": "trained", "seeds": {"42": {"success_rate": 0.7}, "5": {"success_rate": 0.5}}}
+    lines = table3([res], paper=True).splitlines()
+    assert lines[0].split() == ["seed", "trained", "paper"]
+    assert lines[1].split() == ["42", "70.0%", "62.0%"] and lines[2].split() == ["5", "50.0%", "-"]

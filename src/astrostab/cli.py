@@ -81,7 +81,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     write_json(zero, out / "eval_zero.json")
     final = " (final level)" if trained["final_level"] else ""
     print(f"level {trained['level']}{final}, {args.episodes} deterministic forward runs, seed {args.seed}:")
-    print(table3([trained, zero]))
+    print(table3([trained, zero], paper=True))
+    print("(zero: the do-nothing policy, action 0 = the open-loop brace; paper: Table 3, at its highest level)")
     episodes = sorted((out / "episodes" / f"seed_{args.seed}").glob("episode_*.npz"))
     print(f"wrote {figures.figure3(episodes[0], out / 'figure3.png', trained['thresholds'])}")
     env = make_eval_env(cfg, args.seed, level, reached)

@@ -25,6 +25,9 @@ from astrostab.train.config import TrainCfg
 PAPER_SEEDS = (42, 603, 9049)
 """Table 3 seeds (the text's 663 is a typo of the table's 603)."""
 
+PAPER_TABLE3 = {"42": 0.62, "603": 0.70, "9049": 0.62}
+"""The paper's Table 3 success rates per seed, at its highest curriculum level."""
+
 
 def eval_env_cfg(env_cfg: EnvCfg) -> EnvCfg:
     """The run's env config for evaluation, always eager (`compile_mdp` off): evaluation figures then
@@ -167,11 +170,13 @@ def write_json(result: dict, path: str | Path) -> None:
     tmp.replace(out)
 
 
-def table3(results: list[dict]) -> str:
-    """Table 3: success rate per seed, one column per policy."""
-    header = "seed    " + "  ".join(f"{r['policy']:>8s}" for r in results)
+def table3(results: list[dict], paper: bool = False) -> str:
+    """Table 3: success rate per seed, one column per policy (and the paper's own figure with `paper`)."""
+    header = "seed    " + "  ".join(f"{r['policy']:>8s}" for r in results) + ("     paper" if paper else "")
     lines = [header]
     for seed in results[0]["seeds"]:
         cells = "  ".join(f"{100 * r['seeds'][seed]['success_rate']:7.1f}%" for r in results)
+        if paper:
+            cells += f"  {100 * PAPER_TABLE3[seed]:7.1f}%" if seed in PAPER_TABLE3 else "         -"
         lines.append(f"{seed:<8s}{cells}")
     return "\n".join(lines)
