@@ -102,3 +102,9 @@ def test_table3_puts_the_papers_figure_beside_ours():
     lines = table3([res], paper=True).splitlines()
     assert lines[0].split() == ["seed", "trained", "paper"]
     assert lines[1].split() == ["42", "70.0%", "62.0%"] and lines[2].split() == ["5", "50.0%", "-"]
+
+
+def test_train_without_a_run_dir_names_it_after_task_preset_and_seed(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["train", "--iterations", "1", *TINY]) == 0
+    assert (tmp_path / "runs" / "stabilize_cpu_42" / "model_latest.pt").is_file()

@@ -148,7 +148,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
             overrides.append(f"{key}={getattr(args, flag)}")
     cfg = apply_overrides(cfg, overrides)
     if not args.resume:
-        run_dir = Path(args.run_dir or f"runs/{cfg.task}_{args.preset or 'config'}_{cfg.runner.seed}")
+        preset = args.preset or ("config" if args.config else get_task(cfg.task).default_preset)
+        run_dir = Path(args.run_dir or f"runs/{cfg.task}_{preset}_{cfg.runner.seed}")
     if args.video_every < 0:
         raise ValueError(f"--video-every must be >= 0, got {args.video_every}")
     train(cfg, run_dir, resume=bool(args.resume), verbose=args.verbose, video_every=args.video_every,

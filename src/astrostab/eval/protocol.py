@@ -59,7 +59,7 @@ class _Recorder:
         keys = ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "joint_pos")
         s = final if final is not None else {k: getattr(self.env.state, k) for k in keys}
         steps = int(self.env.episode_length_buf[0]) if steps is None else steps
-        if not self.rows:  # an episode's first state: its target (per episode with target_attitude=start)
+        if not self.rows:  # an episode's first state: its target (per episode in task stabilize)
             self.target = self.env.state.target_quat[0].numpy().copy()
         self.rows.append(
             (steps * self.env.dt, *(s[k][0].numpy().copy() for k in

@@ -147,7 +147,7 @@ def render_episode(
         zero = torch.zeros(env.num_envs, env.num_actions)
         s = env.state
         for _ in range(episodes):
-            target = s.target_quat[0].clone()  # per episode with target_attitude=start
+            target = s.target_quat[0].clone()  # per episode in task stabilize
             steps = 0
             while True:
                 if steps % stride == 0:
