@@ -32,7 +32,7 @@ def _writable_file(path: str, flag: str) -> Path:
     import os
 
     out = Path(path)
-    parent = out.parent if str(out.parent) else Path(".")
+    parent = out.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:

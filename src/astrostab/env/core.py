@@ -4,7 +4,7 @@ A task env (`StabilizeEnv`) fills in the MDP through the hooks below; the core o
 does the same way (legged_gym's and mjlab's `step`). One `step()` runs, in this order:
   1. `_act(actions)`: check and map the actions, step the simulation backend; -> diverged (N,)
   2. `_post_physics(diverged)`: derive the MDP state from the backend's arrays
-  3. `_evaluate()`: count the step, terminations, rewards; -> time_outs, dones (N,)
+  3. `_evaluate_step()`: count the step, terminations, rewards; -> time_outs, dones (N,)
   4. for the envs that ended: `_final_observations` (if kept), `_finish_episodes` (episode logs), `_reset_envs`,
      `_derive_reset`
   5. `_step_frames()`: this step's frames, pushed on the stacks (a reset env's first frame is its start state)
@@ -28,6 +28,7 @@ class BatchedEnv(VecEnv):
         self.num_envs, self.device = num_envs, device
         self.stacks = {g: FrameStack(num_envs, k, dim, device) for g, (k, dim) in frames.items()}
         self.frame_bufs = {g: torch.zeros(num_envs, dim, device=device) for g, (_, dim) in frames.items()}
+        self._stack_frames = tuple((self.stacks[g], self.frame_bufs[g]) for g in frames)  # bound once for the step
         self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=device)
         self.common_step_counter = 0
         self.keep_final_obs = False
@@ -75,11 +76,11 @@ class BatchedEnv(VecEnv):
             self._reset_envs(done_ids)
             self._derive_reset(done_ids)
         self._step_frames()
-        for g, stack in self.stacks.items():
-            stack.push(self.frame_bufs[g])
+        for stack, frame in self._stack_frames:
+            stack.push(frame)
         if done_ids.numel() > 0:
-            for g, stack in self.stacks.items():
-                stack.reset(done_ids, self.frame_bufs[g][done_ids])
+            for stack, frame in self._stack_frames:
+                stack.reset(done_ids, frame[done_ids])
         self._after_step(extras["log"])
         self._check_outputs()
         return self.get_observations(), self.rew_buf, dones, extras
@@ -88,8 +89,8 @@ class BatchedEnv(VecEnv):
         """Clear the stacks of freshly reset envs `ids` and start them with their first frame."""
         self._derive_reset(ids)
         self._frames()
-        for g, stack in self.stacks.items():
-            stack.reset(ids, self.frame_bufs[g][ids])
+        for stack, frame in self._stack_frames:
+            stack.reset(ids, frame[ids])
 
     def _core_state_dict(self) -> dict:
         """The core's part of the env state: counters and stacks."""

@@ -444,8 +444,7 @@ class StabilizeEnv(BatchedEnv):
 
     def load_state_dict(self, state: dict) -> None:
         """Restore `state_dict()`; the env must have the same number of envs and config."""
-        if state["sim_state"].shape[0] != self.num_envs:
-            raise ValueError(f"env state holds {state['sim_state'].shape[0]} worlds, this env {self.num_envs}")
+        self.sim.load_state_dict(state)  # first: a state of another world count or model fails before any change
         self.curriculum.load_state_dict(state["curriculum"])
         if "cohort" in state:  # absent in checkpoints of older runs: the next episodes open a new cohort
             self.cohort.load_state_dict(state["cohort"])
@@ -454,7 +453,6 @@ class StabilizeEnv(BatchedEnv):
         self.success_history = deque(state["success_history"], maxlen=SUCCESS_WINDOW)
         self.termination_counts = dict(state["termination_counts"])
         self.generator.set_state(state["generator"])
-        self.sim.load_state_dict(state)
         self._load_core_state_dict(state)
         st = self.state
         for t, v in zip((st.actions, st.last_actions, st.last_last_actions, st.joint_vel_prev), state["history"],

@@ -109,7 +109,10 @@ class RolloutSim:
         return {"sim_state": torch.from_numpy(self.state.copy()), "sim_sensor": torch.from_numpy(self.sensor.copy())}
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
-        """Restore what `state_dict` returned (shapes must match this simulator's)."""
+        """Restore what `state_dict` returned; a state of another model or world count is a ValueError."""
+        if tuple(state["sim_state"].shape) != self.state.shape:
+            shape = tuple(state["sim_state"].shape)
+            raise ValueError(f"sim state has shape {shape}, this simulator {self.state.shape}")
         self.state[:] = state["sim_state"].numpy()
         self.sensor[:] = state["sim_sensor"].numpy()
 

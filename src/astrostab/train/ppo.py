@@ -25,7 +25,8 @@ class AstroPPO(PPO):
     ) -> None:
         super().__init__(*args, **kwargs)
         self.critic_learning_rate = critic_learning_rate
-        self.std_schedule = std_schedule  # PolicyCfg fields of the std schedule (TrainCfg -> rsl_rl_dict)
+        self.std_policy = PolicyCfg(**std_schedule) if std_schedule else None  # None: rsl_rl learns the std
+        self.base_learning_rate = self.learning_rate  # the fixed rate the std cap scales
         if actor_output_gain != 1.0:  # a resumed run loads its weights over this
             with torch.no_grad():
                 out = self.actor.mlp[-1]
@@ -45,16 +46,14 @@ class AstroPPO(PPO):
         for group, rate in zip(self.optimizer.param_groups, (lr, critic), strict=False):  # 1 or 2 groups
             group["lr"] = rate
 
-    def apply_schedule(self, iteration: int, lin_vel_min_mps: float, base_learning_rate: float) -> None:
+    def apply_schedule(self, iteration: int, lin_vel_min_mps: float) -> None:
         """Set the std of `iteration`'s rollout (policy.final_std's anneal, capped by the level's v_min) and the
         actor's rate that follows the cap (policy.std_cap_scales_lr); no-op for a learned std."""
-        if self.std_schedule is None:
-            return
-        policy = PolicyCfg(**self.std_schedule)
-        std = scheduled_std(policy, iteration, lin_vel_min_mps)
+        policy = self.std_policy
+        std = None if policy is None else scheduled_std(policy, iteration, lin_vel_min_mps)
         if std is None:
             return
         with torch.no_grad():
             self.actor.distribution.std_param.fill_(std)
         if policy.std_cap_scales_lr:
-            self.set_learning_rate(scheduled_learning_rate(policy, base_learning_rate, iteration, lin_vel_min_mps))
+            self.set_learning_rate(scheduled_learning_rate(policy, self.base_learning_rate, iteration, lin_vel_min_mps))

@@ -117,7 +117,7 @@ def set_action_std(runner: Runner, iteration: int) -> None:
     """Apply the std schedule (and the rate that follows its cap) before `iteration` collects; the cap reads
     the level the iteration starts at."""
     env: StabilizeEnv = runner.env  # type: ignore[assignment]
-    runner.alg.apply_schedule(iteration, env.curriculum.params.lin_vel_min_mps, runner.train_cfg.ppo.learning_rate)
+    runner.alg.apply_schedule(iteration, env.curriculum.params.lin_vel_min_mps)
 
 
 def record_video(runner: Runner, run_dir: Path, iteration: int) -> Path:
