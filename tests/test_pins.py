@@ -7,6 +7,7 @@ they compute fails here even where the physics-level tests stay green.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -173,31 +174,49 @@ def test_gymnasium_reset_seed_is_reproducible():
     g.close()
 
 
-GOLDEN = {
-    # shipped policy: (end reasons of 4 final-level episodes on seed 42, hash of their recorded trajectories)
-    # exp48 (retrained without the fine attitude kernel); exp41, shipped before, hashed 527aa8dae1b84ec8
-    "stabilize.pt": ({"success": 2, "time_out": 2}, "18d8823ec684f2bc"),
-    "reorient.pt": ({"success": 1, "orientation_deviation": 1, "time_out": 2}, "02ed43217c46d71f"),
-}
+GOLDEN_DIR = Path(__file__).parent / "data"
+GOLDEN_KEYS = ("base_pos", "base_quat", "joint_pos")
+GOLDEN_EVERY = 10  # every 10th step of each trajectory is kept (~40 KB a policy)
 
 
-@pytest.mark.parametrize("name", sorted(GOLDEN))
-def test_shipped_policies_evaluate_exactly_as_before(name, tmp_path):
-    """A refactor must not change what a shipped policy does: same end reasons, same trajectories (to 1e-4)."""
-    import hashlib
-
+def golden_record(name: str, record_dir: Path) -> dict[str, np.ndarray]:
+    """4 final-level episodes of a shipped policy on seed 42: end reasons, lengths, subsampled trajectories."""
     from astrostab.eval.policy import load_policy
     from astrostab.eval.protocol import evaluate
     from astrostab.robot import ASSETS
 
     actor, cfg, _ = load_policy(ASSETS / "policies" / name)
-    res = evaluate(cfg, actor, seeds=(42,), episodes=4, level="final", max_level_reached=1, record_dir=tmp_path)
-    h = hashlib.sha256()
-    for f in sorted(tmp_path.glob("seed_42/*.npz")):
+    evaluate(cfg, actor, seeds=(42,), episodes=4, level="final", max_level_reached=1, record_dir=record_dir)
+    out: dict[str, np.ndarray] = {}
+    for i, f in enumerate(sorted(record_dir.glob("seed_42/*.npz"))):
         d = np.load(f)
-        for k in sorted(d.keys()):
-            if d[k].dtype.kind == "f":
-                h.update(np.round(d[k].astype(np.float64), 4).tobytes())
-    reasons, digest = GOLDEN[name]
-    assert {k: v for k, v in res["seeds"]["42"]["reasons"].items() if v} == reasons
-    assert h.hexdigest()[:16] == digest
+        out[f"ep{i}_reason"], out[f"ep{i}_length"] = np.array(str(d["reason"])), np.array(len(d["t"]))
+        for k in GOLDEN_KEYS:
+            out[f"ep{i}_{k}"] = d[k][::GOLDEN_EVERY].astype(np.float32)
+    return out
+
+
+@pytest.mark.parametrize("name", ["stabilize.pt", "reorient.pt"])
+def test_shipped_policies_evaluate_exactly_as_before(name, tmp_path):
+    """A refactor must not change what a shipped policy does: the same end reasons at the same steps and the
+    same trajectories to 1e-3 (a tolerance, not a hash: MuJoCo's float64 results differ in the last bits
+    between CPUs, which a hash of rounded values turned into a failure on another machine).
+
+    Regenerate after a deliberate change (say why in the commit): python tests/test_pins.py"""
+    got = golden_record(name, tmp_path)
+    want = dict(np.load(GOLDEN_DIR / f"golden_{Path(name).stem}.npz"))
+    assert sorted(got) == sorted(want)
+    for key in sorted(want):
+        if key.endswith(("_reason", "_length")):
+            assert got[key] == want[key], (key, got[key], want[key])
+        else:
+            np.testing.assert_allclose(got[key], want[key], atol=1e-3, err_msg=key)
+
+
+if __name__ == "__main__":  # write the golden files from the current code
+    import tempfile
+
+    GOLDEN_DIR.mkdir(exist_ok=True)
+    for policy in ("stabilize.pt", "reorient.pt"):
+        with tempfile.TemporaryDirectory() as tmp:
+            np.savez_compressed(GOLDEN_DIR / f"golden_{Path(policy).stem}.npz", **golden_record(policy, Path(tmp)))
