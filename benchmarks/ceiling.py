@@ -88,6 +88,8 @@ def search_env(cfg, k: int, level: int) -> StabilizeEnv:
 
     def sampler(n: int):  # every reset (and auto-reset) of this env gives the start under study
         q, v, sens = env._start
+        if q.shape[0] > 1:  # one start per world (--robustness); an auto-reset's later episodes do not count
+            return q[:n].clone(), v[:n].clone(), sens[:n]
         return q.expand(n, -1).clone(), v.expand(n, -1).clone(), np.repeat(sens, n, axis=0)
 
     env._sample_contact_free = sampler
@@ -104,7 +106,7 @@ def draw_and_brace(cfg, n: int, seed: int, level: int) -> dict:
     """The env's own draw of n starts at `level` and the brace's first episode on each."""
     env = StabilizeEnv(cfg.env, num_envs=n, seed=seed, task=cfg.task)
     env.curriculum.pin(level)
-    env.reset()
+    obs, _ = env.reset()
     s = env.state
     upright = torch.tensor(get_task("reorient").target.quat_wxyz).expand(n, 4)
     out = {
@@ -115,6 +117,8 @@ def draw_and_brace(cfg, n: int, seed: int, level: int) -> dict:
         "turn": s.ang_speed.numpy().copy(),
         "pos_x": s.base_pos[:, 0].numpy().copy(),
         "attitude_err0_deg": torch.rad2deg(s.attitude_error).numpy().copy(),
+        "actor_frame0": obs["actor"][:, -88:].numpy().copy(),  # what a student sees at the first step
+        "critic_frame0": obs["critic"][:, -99:].numpy().copy(),
     }
     ended = torch.zeros(n, dtype=torch.bool)
     reason = torch.full((n,), -1)
@@ -140,6 +144,72 @@ def bins(label: str, x: np.ndarray, groups: dict[str, np.ndarray]) -> str:
         counts = " ".join(f"{g} {int((v & m).sum())}" for g, v in groups.items())
         cells.append(f"[{lo:.3g}, {hi:.3g}] n={int(m.sum())}: {counts}")
     return f"  by start {label}: " + "; ".join(cells)
+
+
+def robustness(cfg, args) -> None:
+    """Hold each of the first M winning (a) offsets, and the brace, on K/2 small perturbations of its start."""
+    src = np.load(args.robustness)
+    solved = np.flatnonzero(src["a_win"])[: args.transfer_starts]
+    k, half = args.k, args.k // 2
+    env = search_env(cfg, k, int(src["level"]))
+    gen = torch.Generator().manual_seed(args.seed + 2)
+    scales = [float(x) for x in args.perturb.split(",")]
+    t0 = time.time()
+    out = {f"offset_{x:g}": np.zeros((len(solved), half), bool) for x in scales}
+    out |= {f"brace_{x:g}": np.zeros((len(solved), half), bool) for x in scales}
+    for j, i in enumerate(solved):
+        for x in scales:  # x: base position noise in m; linear and angular velocity noise x m/s and x rad/s
+            q = torch.from_numpy(src["qpos"][i]).to(torch.float64).expand(half, -1).clone()
+            v = torch.from_numpy(src["qvel"][i]).to(torch.float64).expand(half, -1).clone()
+            q[1:, 0:3] += x * torch.randn(half - 1, 3, generator=gen, dtype=torch.float64)
+            v[1:, 0:6] += x * torch.randn(half - 1, 6, generator=gen, dtype=torch.float64)
+            q, v = q.repeat(2, 1), v.repeat(2, 1)  # the same perturbations, offset first and brace second
+            env._start = (q, v, env._probe(q, v))
+            sched = torch.zeros(k, 1, 26)
+            sched[:half, 0] = torch.from_numpy(src["a_best"][i])
+            win = rollout(env, sched, [0])["win"].numpy()
+            out[f"offset_{x:g}"][j], out[f"brace_{x:g}"][j] = win[:half], win[half:]
+        print(f"  [{j + 1}/{len(solved)}] start {i}: " + "; ".join(
+            f"{x:g}: offset {int(out[f'offset_{x:g}'][j].sum())}/{half} (own start {out[f'offset_{x:g}'][j][0]}), "
+            f"brace {int(out[f'brace_{x:g}'][j].sum())}/{half}" for x in scales) + f", {time.time() - t0:.0f} s",
+            flush=True)
+        np.savez_compressed(Path(args.out), starts=solved[: j + 1], **{a: b[: j + 1] for a, b in out.items()})
+    env.close()
+    print(f"\nrobustness: {len(solved)} starts won by an (a) offset, {half} perturbed copies each "
+          f"(copy 0 unperturbed), {time.time() - t0:.0f} s")
+    for x in scales:
+        o, b = out[f"offset_{x:g}"][:, 1:], out[f"brace_{x:g}"][:, 1:]
+        print(f"  noise {x:g} (m, m/s, rad/s): winning offset holds on {o.mean():.3f} of perturbed copies, "
+              f"the brace wins {b.mean():.3f}; offset wins on >= half the copies of {int((o.mean(1) >= 0.5).sum())}"
+              f"/{len(solved)} starts")
+
+
+def library(cfg, args) -> None:
+    """A fixed library (the first --k winning (a) offsets of NPZ) held on each of --starts new starts: which
+    library postures win from which start (labels for a student that picks a posture from its observation)."""
+    src = np.load(args.library)
+    solved = np.flatnonzero(src["a_win"])[: args.k]
+    lib = torch.from_numpy(src["a_best"][solved])
+    k, level = len(solved), int(src["level"])
+    t0 = time.time()
+    d = draw_and_brace(cfg, args.starts, args.seed, level)
+    brace = d["brace_reason"] == SUCCESS
+    print(f"library: {k} offsets of {args.library}; {args.starts} new starts at level {level}, seed {args.seed}: "
+          f"brace {int(brace.sum())}/{args.starts} ({time.time() - t0:.0f} s)", flush=True)
+    env = search_env(cfg, k, level)
+    wins = np.zeros((args.starts, k), bool)
+    out = Path(args.out)
+    for i in range(args.starts):
+        set_start(env, d["qpos"][i], d["qvel"][i])
+        wins[i] = rollout(env, lib[:, None, :], [0])["win"].numpy()
+        if i % 20 == 19 or i == args.starts - 1:
+            m = i + 1
+            covered = brace[:m] | wins[:m].any(1)
+            print(f"  [{m}/{args.starts}] brace {int(brace[:m].sum())}, brace or a library posture "
+                  f"{int(covered.sum())} ({covered.mean():.3f}); {time.time() - t0:.0f} s", flush=True)
+            np.savez_compressed(out, **d, wins=wins, done=m, library=lib.numpy(), library_starts=solved,
+                                library_source=args.library, level=level, seed=args.seed, reasons=np.array(REASONS))
+    env.close()
 
 
 def transfer(cfg, args) -> None:
@@ -193,12 +263,23 @@ def main() -> None:
     ap.add_argument("--transfer", metavar="NPZ", help="instead of searching: the winning offsets of (a) in NPZ, "
                     "each held on the first --transfer-starts starts of NPZ (a fixed posture for every start?)")
     ap.add_argument("--transfer-starts", type=int, default=80)
+    ap.add_argument("--library", metavar="NPZ", help="instead of searching: the first --k winning (a) offsets of "
+                    "NPZ held on --starts new starts (seed --seed): a win matrix for a posture-picking student")
+    ap.add_argument("--robustness", metavar="NPZ", help="instead of searching: each winning (a) offset of NPZ and "
+                    "the brace held on --k/2 perturbed copies of its start (is a solution a region or a point?)")
+    ap.add_argument("--perturb", default="0.001,0.005", help="--robustness noise scales (m; m/s; rad/s)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     _, cfg, _ = load_policy(args.checkpoint)
     cfg = apply_overrides(cfg, ["env.sim.num_threads=1", "env.compile_mdp=false", f"task={args.task}", *args.set])
     if args.transfer:
         transfer(cfg, args)
+        return
+    if args.robustness:
+        robustness(cfg, args)
+        return
+    if args.library:
+        library(cfg, args)
         return
     knots = [int(x) for x in args.knots.split(",")]
     k, nseg, nact = args.k, len(knots), 26

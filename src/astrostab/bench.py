@@ -45,6 +45,7 @@ import numpy as np
 import torch
 from mujoco import rollout
 
+from astrostab.config import validate
 from astrostab.robot import export_xml, load_model
 
 COMPONENTS = ("raw", "env", "env_compiled", "policy", "ppo", "train")
@@ -706,4 +707,97 @@ def run(
         png_path = png_path or str(out.with_suffix(".png"))
     if png_path:
         print(f"wrote {plot(results, png_path)}")
+    return results
+
+
+# ---------------------------------------------------------------------- the warp backend (issue 21)
+def _sync(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def measure_backend(
+    num_envs: int, backend: str, device: str, steps: int, physics: str = "paper", steps_per_env: int = 0,
+    train: bool = True, seed: int = 0,
+) -> dict[str, Any]:
+    """Physics, env and training throughput of one backend on one device at N worlds (the Warp rows).
+
+    `physics` samples/s: `sim.step` alone on a bank of random targets; `env`: `env.step` (MDP, resets,
+    observations included); `train`: one rsl_rl iteration of the cpu recipe (rollout + PPO update), after a
+    warm-up iteration. On CUDA the peak memory torch allocated is reported as well.
+    """
+    from astrostab.env import StabilizeEnv
+    from astrostab.train.runner import Runner
+
+    cfg = train_cfg(num_envs, 0, steps_per_env, physics)
+    cfg.env.sim.backend, cfg.runner.device = backend, device
+    validate(cfg)
+    if device.startswith("cuda"):
+        torch.cuda.reset_peak_memory_stats()
+    torch.manual_seed(seed)
+    t0 = time.perf_counter()
+    env = StabilizeEnv(cfg.env, num_envs=num_envs, seed=seed, device=device, task=cfg.task)
+    build_s = time.perf_counter() - t0
+    actions = random_actions(num_envs, env.num_actions, seed, bank=8).to(device)
+    targets = torch.stack([env._targets(a) for a in actions])
+    row: dict[str, Any] = {"num_envs": num_envs, "backend": backend, "device": device, "physics": physics,
+                           "steps": steps, "build_s": round(build_s, 2), "sps": {}}
+    try:
+        with torch.inference_mode():
+            for i in range(3):
+                env.sim.step(targets[i % 8])
+            _sync(device)
+
+            def phys() -> None:
+                for i in range(steps):
+                    env.sim.step(targets[i % 8])
+                _sync(device)
+
+            row["sps"]["physics"] = _rate(num_envs * steps, phys)
+            env.reset()
+
+            def envs() -> None:
+                for i in range(steps):
+                    env.step(actions[i % 8])
+                _sync(device)
+
+            env.step(actions[0])
+            row["sps"]["env"] = _rate(num_envs * steps, envs)
+        if train:
+            with contextlib.redirect_stdout(io.StringIO()):
+                runner = Runner(env, cfg, log_dir=None, device=device)
+            train_rate(runner, torch.get_num_threads())  # warm-up: allocations, optimizer state
+            rate, collect_s, learn_s = train_rate(runner, torch.get_num_threads())
+            row["sps"]["train"] = rate
+            row["train_split_s"] = {"collect_s": collect_s, "learn_s": learn_s}
+            row["num_steps_per_env"] = cfg.runner.num_steps_per_env
+    finally:
+        env.close()
+    row["physics_steps_per_s"] = row["sps"]["physics"] * cfg.env.sim.substeps
+    if device.startswith("cuda"):
+        row["peak_cuda_bytes"] = torch.cuda.max_memory_allocated()
+    return row
+
+
+def run_backend(envs: Sequence[int], backend: str, device: str, steps: int = 0, physics: str = "paper",
+                steps_per_env: int = 0, train: bool = True, json_path: str | None = None) -> dict[str, Any]:
+    """`measure_backend` at every N, printed as a table and written to JSON."""
+    rows = []
+    for n in envs:
+        row = measure_backend(n, backend, device, auto_steps(n, steps), physics,
+                              steps_per_env, train)
+        rows.append(row)
+        s = row["sps"]
+        mem = f", peak CUDA {row['peak_cuda_bytes'] / 2**30:.2f} GiB" if "peak_cuda_bytes" in row else ""
+        train_txt = f", train {s['train']:,.0f}" if "train" in s else ""
+        print(f"{backend} on {device}, {n} envs: physics {s['physics']:,.0f}, env {s['env']:,.0f}{train_txt} "
+              f"samples/s ({row['physics_steps_per_s']:,.0f} physics steps/s; built in {row['build_s']} s{mem})",
+              flush=True)
+    results = {"machine": machine_info(), "backend": backend, "device": device, "rows": rows}
+    if device.startswith("cuda"):
+        results["machine"]["gpu"] = torch.cuda.get_device_name(torch.device(device))
+    if json_path:
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_path).write_text(json.dumps(results, indent=2))
+        print(f"wrote {json_path}")
     return results

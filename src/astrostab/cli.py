@@ -142,7 +142,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if filled:  # a run started by an older astrostab: new keys take their (off) defaults
         print(f"note: {cfg_file} predates keys {filled}; using their defaults", flush=True)
     overrides = list(args.set)
-    flags = (("num_envs", "runner.num_envs"), ("iterations", "runner.max_iterations"), ("seed", "runner.seed"))
+    flags = (("num_envs", "runner.num_envs"), ("iterations", "runner.max_iterations"), ("seed", "runner.seed"),
+             ("backend", "env.sim.backend"), ("device", "runner.device"))
     for flag, key in flags:
         if getattr(args, flag) is not None:
             overrides.append(f"{key}={getattr(args, flag)}")
@@ -169,6 +170,12 @@ def _cmd_config(args: argparse.Namespace) -> int:
         shown = list(value) if isinstance(value, tuple) else value
         print(f"{key:<{width}}  {shown!s:<22} {allowed:<24} {doc}")
     return 0
+
+
+def _backend_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", choices=["rollout", "warp"], default=None,
+                   help="override env.sim.backend: rollout (native MuJoCo, CPU threads) or warp (MuJoCo Warp)")
+    p.add_argument("--device", default=None, help="override runner.device: cpu, cuda or cuda:N (cuda needs warp)")
 
 
 def _parse_level(text: str) -> int | str:
@@ -283,7 +290,12 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     """Raw physics, env, policy, PPO update and training iteration side by side; JSON + PNG."""
-    from astrostab.bench import run
+    from astrostab.bench import run, run_backend
+
+    if args.backend is not None:  # the backend rows: physics, env and training samples/s on one device
+        run_backend(args.envs, args.backend, args.device or "cpu", steps=args.steps, physics=args.physics,
+                    steps_per_env=args.steps_per_env, train="train" in args.components, json_path=args.json)
+        return 0
 
     run(
         args.envs,
@@ -350,6 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-envs", type=int, default=None, help="override runner.num_envs")
     p.add_argument("--iterations", type=int, default=None, help="total iterations of the run (runner.max_iterations)")
     p.add_argument("--seed", type=int, default=None, help="override runner.seed")
+    _backend_args(p)
     p.add_argument("--run-dir", default=None, help="default: runs/<task>_<preset>_<seed>")
     p.add_argument("--resume", metavar="DIR", default=None, help="continue the run in DIR")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -417,6 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="paper: 1 ms x 10 substeps, as the targets are set; cpu: the cpu recipe's 2 ms x 5")
     p.add_argument("--compile-mdp", action="store_true",
                    help="the ppo and train rows step the env with env.compile_mdp=true (the env row stays eager)")
+    p.add_argument("--backend", choices=["rollout", "warp"], default=None,
+                   help="instead of the full table: physics, env and training samples/s of this backend on --device")
+    p.add_argument("--device", default=None, help="with --backend: cpu, cuda or cuda:N (default cpu)")
     p.add_argument("--json", metavar="OUT", default=None)
     p.add_argument("--png", metavar="OUT", default=None, help="scaling plot (default: next to --json)")
     p.set_defaults(fn=_cmd_bench)

@@ -62,7 +62,7 @@ class StabilizeEnv(BatchedEnv):
         self.seed = seed
         self.model = load_model(timestep_s=cfg.sim.timestep_s)
         self.index = resolve_index(self.model)
-        self.sim = make_sim(cfg.sim, self.model, self.index, num_envs)
+        self.sim = make_sim(cfg.sim, self.model, self.index, num_envs, device)
         self.dt = self.sim.dt
         self.max_episode_length = cfg.terminations.episode_length_steps
         self.generator = torch.Generator().manual_seed(seed)

@@ -10,15 +10,26 @@ from astrostab.robot import RobotIndex
 from astrostab.sim.base import SimBackend
 from astrostab.sim.rollout import RolloutSim
 
-BACKENDS: dict[str, Callable[..., SimBackend]] = {"rollout": RolloutSim}
-"""Backend name -> constructor(model, index, num_worlds, substeps, nthread)."""
+
+def _warp(model, index, num_worlds, substeps, nthread, device="cpu") -> SimBackend:
+    from astrostab.sim.warp import WarpSim  # imported on use: warp-lang is an optional dependency
+
+    return WarpSim(model, index, num_worlds, substeps, nthread, device)
 
 
-def make_sim(cfg, model: mujoco.MjModel, index: RobotIndex, num_worlds: int) -> SimBackend:
-    """The backend `cfg.backend` (a SimCfg) with N worlds of `model`."""
+def _rollout(model, index, num_worlds, substeps, nthread, device="cpu") -> SimBackend:
+    return RolloutSim(model, index, num_worlds, substeps, nthread)  # CPU arrays; the env copies to its device
+
+
+BACKENDS: dict[str, Callable[..., SimBackend]] = {"rollout": _rollout, "warp": _warp}
+"""Backend name -> constructor(model, index, num_worlds, substeps, nthread, device)."""
+
+
+def make_sim(cfg, model: mujoco.MjModel, index: RobotIndex, num_worlds: int, device: str = "cpu") -> SimBackend:
+    """The backend `cfg.backend` (a SimCfg) with N worlds of `model`, its state on `device` where it can be."""
     if cfg.backend not in BACKENDS:
         raise ValueError(f"unknown simulation backend {cfg.backend!r}; known backends: {sorted(BACKENDS)}")
-    return BACKENDS[cfg.backend](model, index, num_worlds, cfg.substeps, cfg.num_threads)
+    return BACKENDS[cfg.backend](model, index, num_worlds, cfg.substeps, cfg.num_threads, device)
 
 
 __all__ = ["BACKENDS", "RolloutSim", "SimBackend", "make_sim"]

@@ -109,7 +109,9 @@ class RolloutSim:
         return {"sim_state": torch.from_numpy(self.state.copy()), "sim_sensor": torch.from_numpy(self.sensor.copy())}
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
-        """Restore what `state_dict` returned; a state of another model or world count is a ValueError."""
+        """Restore what `state_dict` returned; a state of another backend, model or world count is a ValueError."""
+        if "sim_state" not in state:
+            raise ValueError("sim state was saved by another simulation backend (no sim_state); resume it with that")
         if tuple(state["sim_state"].shape) != self.state.shape:
             shape = tuple(state["sim_state"].shape)
             raise ValueError(f"sim state has shape {shape}, this simulator {self.state.shape}")

@@ -22,8 +22,9 @@ class SimCfg:
     """Physics steps per policy step (paper: 100 Hz policy over 1 kHz PD)."""
     num_threads: int = bounded(0, 0, 512)
     """Rollout threads; 0 means one per CPU core."""
-    backend: Literal["rollout"] = "rollout"
-    """Simulation backend (astrostab.sim.BACKENDS): `rollout` = native MuJoCo stepped by mujoco.rollout."""
+    backend: Literal["rollout", "warp"] = "rollout"
+    """Simulation backend (astrostab.sim.BACKENDS): `rollout` = native MuJoCo stepped by mujoco.rollout on CPU
+    threads; `warp` = MuJoCo Warp on the env's device (a CUDA GPU or Warp's CPU device; astrostab[warp])."""
 
 
 @dataclass

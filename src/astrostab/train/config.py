@@ -7,6 +7,7 @@ versions are read by `load_train_cfg`, which fills added keys and drops removed 
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -108,6 +109,13 @@ class RunnerCfg:
     """Seed of torch, numpy and the start sampler."""
     torch_threads: int = bounded(0, 0, 512)
     """Threads for the PPO update; 0 means torch's default."""
+    device: str = "cpu"
+    """Torch device of the env's MDP, the policy and PPO: `cpu`, `cuda` or `cuda:N` (a GPU needs
+    env.sim.backend=warp); under torchrun each process takes cuda:LOCAL_RANK."""
+
+    def check(self, prefix: str) -> None:
+        if not re.fullmatch(r"cpu|cuda(:\d+)?", self.device):
+            raise ConfigError(f"config key '{prefix}.device' = {self.device!r}; allowed: 'cpu', 'cuda', 'cuda:N'")
 
 
 @dataclass
@@ -126,6 +134,11 @@ class TrainCfg:
 
         if self.task not in TASKS:
             raise ConfigError(f"config key 'task' = {self.task!r}; allowed values {sorted(TASKS)}")
+        if self.runner.device != "cpu" and self.env.sim.backend == "rollout":
+            raise ConfigError(
+                f"config key 'runner.device' = {self.runner.device!r} needs 'env.sim.backend' = 'warp' "
+                "(the rollout backend steps native MuJoCo on CPU threads)"
+            )
         if self.policy.std_cap_scales_lr and self.ppo.schedule != "fixed":
             raise ConfigError(
                 "config key 'policy.std_cap_scales_lr' is true, which scales a fixed learning rate, "
@@ -176,6 +189,7 @@ ADDED_KEYS = (
     "env.compile_mdp",
     "env.sim.backend",
     "task",
+    "runner.device",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 

@@ -39,6 +39,22 @@ def git_commit() -> str:
         return "unknown"
 
 
+def distributed_rank() -> tuple[int, int, int]:
+    """(rank, local rank, world size) of this process under torchrun; (0, 0, 1) without it."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    return int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0")), world
+
+
+def process_device(cfg: TrainCfg) -> str:
+    """The torch device of this process: `runner.device`, or cuda:LOCAL_RANK under torchrun (rsl_rl's rule)."""
+    _, local, world = distributed_rank()
+    if world == 1:
+        return cfg.runner.device
+    if cfg.runner.device == "cpu":
+        raise ValueError(f"torchrun with WORLD_SIZE={world} trains on GPUs: pass --device cuda --backend warp")
+    return f"cuda:{local}"
+
+
 def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -48,7 +64,8 @@ def seed_everything(seed: int) -> None:
 class Runner(OnPolicyRunner):
     """OnPolicyRunner with astrostab checkpoints (env curriculum + RNG states, atomic, weights-only)."""
 
-    def __init__(self, env: StabilizeEnv, cfg: TrainCfg, log_dir: str | None, logger: str = "tensorboard"):
+    def __init__(self, env: StabilizeEnv, cfg: TrainCfg, log_dir: str | None, logger: str = "tensorboard",
+                 device: str = "cpu"):
         # Subnormal floats in Adam's moments made the PPO update 4x slower late in a run
         # (11.3 s vs 2.7 s for the same batch, exp04); flushing them to zero costs nothing.
         torch.set_flush_denormal(True)
@@ -57,7 +74,7 @@ class Runner(OnPolicyRunner):
         if logger == "wandb":  # rsl_rl's own writer; the project from WANDB_PROJECT, as wandb itself reads it
             train_cfg["logger"] = {"class_name": "WandbLogWriter",
                                    "project_name": os.environ.get("WANDB_PROJECT", "astrostab")}
-        super().__init__(env, train_cfg, log_dir=log_dir, device="cpu")  # builds AstroPPO
+        super().__init__(env, train_cfg, log_dir=log_dir, device=device)  # builds AstroPPO
 
     def save(self, path: str, infos: dict | None = None) -> None:
         payload = self.alg.save()
@@ -149,8 +166,10 @@ def record_video(runner: Runner, run_dir: Path, iteration: int) -> Path:
     return out
 
 
-def _attach_metrics_file(runner: Runner, path: Path, verbose: bool, video_every: int = 0) -> None:
+def _attach_metrics_file(runner: Runner, path: Path, verbose: bool, video_every: int = 0, write: bool = True) -> None:
     """Append one JSON line per iteration (flushed, fsynced) so a crash loses at most one line.
+
+    With `write` false (a torchrun process other than the first) only the std schedule is applied.
 
     rsl_rl's per-iteration block goes to `rsl_rl.log` beside it unless `verbose`; the console gets
     one progress line per iteration instead.
@@ -166,6 +185,9 @@ def _attach_metrics_file(runner: Runner, path: Path, verbose: bool, video_every:
     block_log = path.with_name("rsl_rl.log")
 
     def log(*args, **kwargs):
+        if not write:
+            set_action_std(runner, kwargs["it"] + 1)
+            return
         if verbose:
             original(*args, **kwargs)
         else:
@@ -266,24 +288,34 @@ def train(
     remove_stale_temps(run_dir)  # temp files of saves a killed process never finished
     if cfg.runner.torch_threads:
         torch.set_num_threads(cfg.runner.torch_threads)
-    seed_everything(cfg.runner.seed)
-    (run_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2))
-    if resume:
-        with open(run_dir / "git_commit.txt", "a") as f:
-            f.write(f"{git_commit()} (resumed)\n")
-    else:
-        (run_dir / "git_commit.txt").write_text(git_commit() + "\n")
-    env = StabilizeEnv(cfg.env, num_envs=cfg.runner.num_envs, seed=cfg.runner.seed, task=cfg.task)
-    with open(run_dir / "rsl_rl.log", "a") as f:
+    rank, _, world = distributed_rank()
+    device = process_device(cfg)
+    seed = cfg.runner.seed + rank  # each torchrun process draws its own starts (Isaac Lab's convention)
+    seed_everything(seed)
+    if rank == 0:  # only the first process writes the run directory
+        (run_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2))
+        if resume:
+            with open(run_dir / "git_commit.txt", "a") as f:
+                f.write(f"{git_commit()} (resumed)\n")
+        else:
+            (run_dir / "git_commit.txt").write_text(git_commit() + "\n")
+    env = StabilizeEnv(cfg.env, num_envs=cfg.runner.num_envs, seed=seed, device=device, task=cfg.task)
+    with open(run_dir / ("rsl_rl.log" if rank == 0 else f"rsl_rl.rank{rank}.log"), "a") as f:
         quiet = contextlib.nullcontext() if verbose else contextlib.redirect_stdout(f)
-        with quiet:
-            runner = Runner(env, cfg, log_dir=str(run_dir), logger=logger)  # its model summary: rsl_rl.log
+        with quiet:  # its model summary: rsl_rl.log
+            runner = Runner(env, cfg, log_dir=str(run_dir) if rank == 0 else None, logger=logger, device=device)
     if resume:
         path, _ = latest_checkpoint(run_dir)
         runner.load(str(path))
-        _truncate_metrics(run_dir / "metrics.jsonl", runner.current_learning_iteration)
+        if rank > 0:  # the checkpoint holds the first process's envs: draw this process's own starts again
+            env.generator.manual_seed(seed + runner.current_learning_iteration)
+            env.reset()
+        if rank == 0:
+            _truncate_metrics(run_dir / "metrics.jsonl", runner.current_learning_iteration)
         print(f"resumed from {path} at iteration {runner.current_learning_iteration}", flush=True)
-    _attach_metrics_file(runner, run_dir / "metrics.jsonl", verbose, video_every)
+    _attach_metrics_file(runner, run_dir / "metrics.jsonl", verbose, video_every, write=rank == 0)
+    if world > 1 and rank == 0:
+        print(f"torchrun: {world} processes x {cfg.runner.num_envs} envs on cuda:0..{world - 1}", flush=True)
     set_action_std(runner, runner.current_learning_iteration)
     remaining = cfg.runner.max_iterations - runner.current_learning_iteration
     if remaining > 0:
