@@ -37,7 +37,7 @@ def test_train_smoke_writes_checkpoints_config_and_finite_metrics(tmp_path):
     assert not list(run.glob(".*.tmp")), "no temporary checkpoint files left behind"
 
 
-@pytest.mark.parametrize("preset", ["cpu"])  # target filter, brace centre, start target (paper: see issue note)
+@pytest.mark.parametrize("preset", ["cpu", "paper"])  # paper: episodes end (and envs reset) inside the run
 def test_resume_continues_exactly_like_an_uninterrupted_run(tmp_path, preset):
     straight, split = tmp_path / "straight", tmp_path / "split"
     assert _train(straight, 4, preset=preset) == 0
@@ -325,3 +325,33 @@ def test_critic_probe_reads_a_training_checkpoint(tmp_path, monkeypatch, capsys)
     runpy.run_path(str(script), run_name="__main__")
     out = capsys.readouterr().out
     assert "explained variance" in out and "mean V" in out
+
+
+def test_stored_transition_keeps_the_observation_the_action_was_taken_on():
+    """An env that resets in the step after `act` must not change the observation rsl_rl stores for that step
+    (the frame stacks' views share frames with the next window, which a reset zeroes)."""
+    import contextlib
+    import io
+
+    from astrostab.env import StabilizeEnv
+    from astrostab.train.config import cpu
+    from astrostab.train.runner import Runner
+
+    cfg = cpu("stabilize")
+    cfg.runner.num_envs, cfg.runner.num_steps_per_env = 4, 4
+    env = StabilizeEnv(cfg.env, num_envs=4, seed=0)
+    with contextlib.redirect_stdout(io.StringIO()):
+        alg = Runner(env, cfg, log_dir=None).alg
+    obs = env.get_observations()
+    with torch.inference_mode():
+        for step in range(2):
+            if step == 1:
+                env.episode_length_buf[:2] = env.max_episode_length - 1  # envs 0 and 1 time out in this step
+            seen = obs.clone()
+            actions = alg.act(obs)
+            obs, rewards, dones, extras = env.step(actions)
+            alg.process_env_step(obs, rewards, dones, extras)
+            for group in ("actor", "critic"):
+                assert torch.equal(alg.storage.observations[group][step], seen[group]), (step, group)
+    assert dones[:2].all() and not dones[2:].any()
+    env.close()

@@ -47,11 +47,11 @@ class FrameStack:
     the front once. `current` is therefore a strided view (row stride `capacity * dim`); rsl_rl
     copies it into its storage and the first Linear layer reads strided rows directly.
 
-    The tensor returned by `push`/`current` stays valid until at least the *second* push after it:
-    rsl_rl keeps the observation it acted on across one env step (PPO.act stores it,
-    process_env_step copies it after the step). A move to the front writes frames [0, frames),
-    which a window at the end, [capacity - frames, capacity), never overlaps while
-    capacity >= 2 * frames.
+    The values of a tensor returned by `push`/`current` survive the next push (a move to the front
+    writes frames [0, frames), which a window at the end never overlaps while capacity >= 2 * frames),
+    but not a `reset` in the next step: it zeroes the history of the reset envs in the new window,
+    which shares all but one frame with the old one. A consumer that keeps an observation across a
+    step must copy it (AstroPPO.act does; rsl_rl's PPO stores it only after the step).
     """
 
     def __init__(self, num_envs: int, frames: int, dim: int, device: str, capacity: int = 0):
