@@ -86,6 +86,9 @@ class WarpSim:
         self._ctrl.copy_(self._joint_mid)
         self._graph = None
         if self.wp_device.is_cuda:  # compile the kernels with one step, then capture the substeps once
+            # torch (MDP, PPO) and Warp (physics) order their work on the device by events between their streams
+            self._torch_stream = wp.stream_from_torch(self.device)
+            self._warp_stream = wp.get_stream(self.wp_device)
             with wp.ScopedDevice(self.wp_device):
                 self._substeps()
                 with wp.ScopedCapture() as capture:
@@ -113,7 +116,9 @@ class WarpSim:
         """Advance every world by `substeps` physics steps holding `targets` (N, nu); return `diverged` (N,)."""
         self._ctrl.copy_(targets)
         if self._graph is not None:
-            self._wp.capture_launch(self._graph)
+            self._warp_stream.wait_stream(self._torch_stream)  # the targets torch just wrote
+            self._wp.capture_launch(self._graph, stream=self._warp_stream)
+            self._torch_stream.wait_stream(self._warp_stream)  # torch reads the new state after the physics
         else:
             with self._wp.ScopedDevice(self.wp_device):
                 self._substeps()
@@ -133,7 +138,11 @@ class WarpSim:
             p["qvel"][:k] = torch.as_tensor(chunk[:, self.index.qvel], **f)
             p["ctrl"][:k] = self._joint_mid
             with self._wp.ScopedDevice(self.wp_device):
+                if self.wp_device.is_cuda:
+                    self._warp_stream.wait_stream(self._torch_stream)
                 self._mjw.forward(self._m, self._probe_d)
+                if self.wp_device.is_cuda:
+                    self._torch_stream.wait_stream(self._warp_stream)
             out[lo : lo + k] = p["sensordata"][:k].double().cpu().numpy()
         return out
 
