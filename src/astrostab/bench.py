@@ -713,7 +713,7 @@ def run(
 # ---------------------------------------------------------------------- the warp backend (issue 21)
 def _sync(device: str) -> None:
     if device.startswith("cuda"):
-        torch.cuda.synchronize()
+        torch.cuda.synchronize(device)
 
 
 def measure_backend(
@@ -733,7 +733,7 @@ def measure_backend(
     cfg.env.sim.backend, cfg.runner.device = backend, device
     validate(cfg)
     if device.startswith("cuda"):
-        torch.cuda.reset_peak_memory_stats()
+        torch.cuda.reset_peak_memory_stats(device)
     torch.manual_seed(seed)
     t0 = time.perf_counter()
     env = StabilizeEnv(cfg.env, num_envs=num_envs, seed=seed, device=device, task=cfg.task)
@@ -775,7 +775,7 @@ def measure_backend(
         env.close()
     row["physics_steps_per_s"] = row["sps"]["physics"] * cfg.env.sim.substeps
     if device.startswith("cuda"):
-        row["peak_cuda_bytes"] = torch.cuda.max_memory_allocated()
+        row["peak_cuda_bytes"] = torch.cuda.max_memory_allocated(device)
     return row
 
 

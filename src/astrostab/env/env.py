@@ -361,7 +361,7 @@ class StabilizeEnv(BatchedEnv):
         self.cohort.started(ids)
         s = self.state
         if self._target_from_start:  # hold the attitude the episode starts in
-            quat = qpos[:, 3:7].to(torch.float32)
+            quat = qpos[:, 3:7].to(self.device, torch.float32)  # the sampler's starts are on the CPU
             s.target_quat[ids] = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True)
         for t in (s.actions, s.last_actions, s.last_last_actions):
             t[ids] = 0.0

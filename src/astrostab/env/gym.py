@@ -122,7 +122,7 @@ class GymVectorEnv(gym.vector.VectorEnv):
 
         if self._renderer is None:
             self._renderer = FrameMaker(self.env, 640, 480, "follow", fast=True)
-        return (self._renderer.render(self.env.sim.qpos[0].numpy(), []),)
+        return (self._renderer.render(self.env.sim.qpos[0].cpu().numpy(), []),)
 
     def close(self, **kwargs):
         if self._renderer is not None:

@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
+import functools
+
 import torch
+
+
+@functools.cache
+def _on(table: torch.Tensor, device: torch.device, dtype: torch.dtype | None = None) -> torch.Tensor:
+    """A module table on `device`, copied once per device (a copy per call would wait on a GPU every step)."""
+    return table.to(device, dtype)
 
 
 def quat_conjugate(q: torch.Tensor) -> torch.Tensor:
@@ -24,7 +32,7 @@ _QMUL_SIGN = torch.tensor(
 def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Hamilton product a * b of (..., 4) quaternions."""
     outer = (a.unsqueeze(-1) * b.unsqueeze(-2)).flatten(-2)  # (..., 16): a_i b_j at 4 i + j
-    pick, sign = _QMUL_PICK.to(a.device), _QMUL_SIGN.to(a.device, a.dtype)
+    pick, sign = _on(_QMUL_PICK, a.device), _on(_QMUL_SIGN, a.device, a.dtype)
     terms = torch.index_select(outer, -1, pick).unflatten(-1, (4, 4)) * sign
     return ((terms[..., 0, :] + terms[..., 1, :]) + terms[..., 2, :]) + terms[..., 3, :]
 
@@ -49,8 +57,8 @@ def quat_to_euler_xyz(q: torch.Tensor) -> torch.Tensor:
     """Roll, pitch, yaw (rad) of (..., 4), the Z-Y-X convention of IMUs and legged_gym."""
     flat = q.reshape(-1, 4)
     outer = (flat.unsqueeze(-1) * flat.unsqueeze(-2)).flatten(-2).T  # (16, M): row 4 i + j = q_i q_j
-    left = torch.index_select(outer, 0, _EULER_LEFT.to(q.device))  # (5, M), each row contiguous
-    right = torch.index_select(outer, 0, _EULER_RIGHT.to(q.device)) * _EULER_SIGN.to(q.device, q.dtype)[:, None]
+    left = torch.index_select(outer, 0, _on(_EULER_LEFT, q.device))  # (5, M), each row contiguous
+    right = torch.index_select(outer, 0, _on(_EULER_RIGHT, q.device)) * _on(_EULER_SIGN, q.device, q.dtype)[:, None]
     s = 2.0 * (left + right)
     roll = torch.atan2(s[0], 1.0 - s[1])
     pitch = torch.asin(torch.clamp(s[2], -1.0, 1.0))

@@ -57,7 +57,8 @@ def sample_starts(
     qpos[:, 3:7] = quat_from_axis_angle(_AXES[axis], angle)
     j = cfg.joint_pos_rad
     joints = _uniform(gen, (k, lower.shape[0]), -j, j - (-j)).add_(qpos[:, 7:])
-    torch.clamp(joints, lower.to(f64), upper.to(f64), out=qpos[:, 7:])
+    lo, hi = lower.to(qpos.device, f64), upper.to(qpos.device, f64)  # the env's limits may be on its GPU
+    torch.clamp(joints, lo, hi, out=qpos[:, 7:])
     qvel[:, 0:3] = _uniform(gen, (k, 3), lin_lo, lin_width)
     w = cfg.ang_vel_radps
     qvel[:, 3:6] = _uniform(gen, (k, 3), -w, w - (-w))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import mujoco
+import torch
 
 from astrostab.robot import RobotIndex
 from astrostab.sim.base import SimBackend
@@ -18,7 +19,9 @@ def _warp(model, index, num_worlds, substeps, nthread, device="cpu") -> SimBacke
 
 
 def _rollout(model, index, num_worlds, substeps, nthread, device="cpu") -> SimBackend:
-    return RolloutSim(model, index, num_worlds, substeps, nthread)  # CPU arrays; the env copies to its device
+    if torch.device(device).type != "cpu":  # the MDP reads the backend's arrays on the env's device
+        raise ValueError(f"the rollout backend steps native MuJoCo on CPU threads; device {device!r} needs 'warp'")
+    return RolloutSim(model, index, num_worlds, substeps, nthread)
 
 
 BACKENDS: dict[str, Callable[..., SimBackend]] = {"rollout": _rollout, "warp": _warp}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 import datetime
 import json
 import os
@@ -149,6 +150,8 @@ def record_video(runner: Runner, run_dir: Path, iteration: int) -> Path:
     level = env.curriculum.level
     eval_env = make_eval_env(runner.train_cfg, 0, level, env.curriculum.max_level_reached)
     actor = runner.alg.actor
+    if runner.device != "cpu":  # the eval env steps on the CPU: render with a CPU copy of the actor
+        actor = copy.deepcopy(actor).cpu()
     was_training = actor.training
     actor.eval()
     try:
