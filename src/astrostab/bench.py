@@ -739,7 +739,7 @@ def measure_backend(
     env = StabilizeEnv(cfg.env, num_envs=num_envs, seed=seed, device=device, task=cfg.task)
     build_s = time.perf_counter() - t0
     actions = random_actions(num_envs, env.num_actions, seed, bank=8).to(device)
-    targets = torch.stack([env._targets(a) for a in actions])
+    targets = torch.stack([env._targets(a).clone() for a in actions])  # _targets reuses one buffer
     row: dict[str, Any] = {"num_envs": num_envs, "backend": backend, "device": device, "physics": physics,
                            "steps": steps, "build_s": round(build_s, 2), "sps": {}}
     try:
