@@ -89,6 +89,8 @@ class Runner(OnPolicyRunner):
             "numpy": np.random.get_state()[1].tolist(),
             "python": repr(random.getstate()),
         }
+        if str(self.device).startswith("cuda"):  # the policy's sampling noise is drawn on the GPU
+            payload["rng"]["cuda"] = torch.cuda.get_rng_state(self.device)
         save_checkpoint(payload, path)
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location=None) -> dict:
@@ -104,6 +106,8 @@ class Runner(OnPolicyRunner):
         self.current_learning_iteration = int(payload["iter"])
         self.env.load_state_dict(payload["env_state"])
         torch.set_rng_state(payload["rng"]["torch"])
+        if "cuda" in payload["rng"] and str(self.device).startswith("cuda"):
+            torch.cuda.set_rng_state(payload["rng"]["cuda"], self.device)
         return payload.get("infos", {})
 
 
