@@ -232,6 +232,8 @@ def test_torchrun_process_device(monkeypatch):
     from astrostab.train.runner import distributed_rank, process_device
 
     cfg = apply_overrides(cpu("stabilize"), ["env.sim.backend=warp", "runner.device=cuda"])
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)  # as on a 2-GPU machine
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 2)
     assert distributed_rank() == (0, 0, 1) and process_device(cfg) == "cuda"
     monkeypatch.setenv("WORLD_SIZE", "2")
     monkeypatch.setenv("RANK", "1")
@@ -239,3 +241,15 @@ def test_torchrun_process_device(monkeypatch):
     assert distributed_rank() == (1, 1, 2) and process_device(cfg) == "cuda:1"
     with pytest.raises(ValueError, match="--device cuda"):
         process_device(cpu("stabilize"))
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    with pytest.raises(ValueError, match="sees 1 CUDA GPUs"):
+        process_device(cfg)  # cuda:1 on a machine with one GPU
+
+
+def test_cuda_without_a_gpu_is_one_line(tmp_path, capsys, monkeypatch):
+    from astrostab.cli import main
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)  # a machine without a GPU
+    rc = main(["train", "--backend", "warp", "--device", "cuda", "--num-envs", "2", "--run-dir", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc != 0 and len(err) == 1 and "CUDA GPUs" in err[0], err

@@ -49,11 +49,16 @@ def distributed_rank() -> tuple[int, int, int]:
 def process_device(cfg: TrainCfg) -> str:
     """The torch device of this process: `runner.device`, or cuda:LOCAL_RANK under torchrun (rsl_rl's rule)."""
     _, local, world = distributed_rank()
-    if world == 1:
-        return cfg.runner.device
-    if cfg.runner.device == "cpu":
+    if world > 1 and cfg.runner.device == "cpu":
         raise ValueError(f"torchrun with WORLD_SIZE={world} trains on GPUs: pass --device cuda --backend warp")
-    return f"cuda:{local}"
+    device = cfg.runner.device if world == 1 else f"cuda:{local}"
+    if device != "cpu":
+        index = torch.device(device).index or 0
+        if not torch.cuda.is_available() or index >= torch.cuda.device_count():
+            raise ValueError(f"runner.device={device!r}, but torch {torch.__version__} sees "
+                             f"{torch.cuda.device_count() if torch.cuda.is_available() else 0} CUDA GPUs; "
+                             "use --device cpu (the warp backend also runs on Warp's CPU device)")
+    return device
 
 
 def seed_everything(seed: int) -> None:
