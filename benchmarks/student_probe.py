@@ -8,7 +8,9 @@ model that never saw it. Feature sets:
   actor       the actor's first frame (Table 1: joint positions and velocities, turn rate, Euler angles)
   privileged  + the critic's rows (linear velocity, limb contact, target) and the start position in the capsule
 
-    python benchmarks/student_probe.py benchmarks/results/ceiling_library.npz
+    python benchmarks/student_probe.py benchmarks/results/ceiling_library.npz [more.npz ...]
+
+Several files (studies with other seeds, the same library) are pooled.
 """
 
 from __future__ import annotations
@@ -48,14 +50,16 @@ def fit_predict(x_tr, y_tr, x_te, epochs: int, seed: int) -> np.ndarray:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("npz")
+    ap.add_argument("npz", nargs="+")
     ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--epochs", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    d = dict(np.load(args.npz))
-    n = int(d["done"])
+    parts = [dict(np.load(p)) for p in args.npz]
+    keys = ("actor_frame0", "critic_frame0", "qpos", "brace_reason", "wins")
+    d = {k: np.concatenate([p[k][: int(p["done"])] for p in parts]) for k in keys}
+    n = len(d["wins"])
     brace = d["brace_reason"][:n] == 0
     y = np.concatenate([brace[:, None], d["wins"][:n]], axis=1).astype(np.float32)  # column 0: the brace
     print(f"{n} starts: brace {brace.mean():.3f}; oracle (brace or some library posture) {y.any(1).mean():.3f}; "
