@@ -36,8 +36,10 @@ class BatchedEnv(VecEnv):
 
     # ------------------------------------------------------------------ VecEnv contract
     def get_observations(self) -> TensorDict:
-        """Current observations per group, oldest frame first: (N, frames * dim) each."""
-        return TensorDict({g: s.current for g, s in self.stacks.items()}, batch_size=[self.num_envs],
+        """Current observations per group, oldest frame first: (N, frames * dim) each. Copies, not views of the
+        stacks: a consumer may hold them across a step (rsl_rl's PPO stores the observation it acted on only
+        after the next step), and that step's resets rewrite the frames the stacks' old and new windows share."""
+        return TensorDict({g: s.current.clone() for g, s in self.stacks.items()}, batch_size=[self.num_envs],
                           device=self.device)
 
     def reset(self) -> tuple[TensorDict, dict]:

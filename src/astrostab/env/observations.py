@@ -44,14 +44,14 @@ class FrameStack:
     window and moves the window by one frame, so it copies `dim` numbers per env instead of
     shifting the whole history (at 256 envs x 15 x 88 that shift was ~1.3 MB, the step's largest
     copy). When the window reaches the end of the buffer, its newest `frames - 1` frames move to
-    the front once. `current` is therefore a strided view (row stride `capacity * dim`); rsl_rl
-    copies it into its storage and the first Linear layer reads strided rows directly.
+    the front once. `current` is therefore a strided view (row stride `capacity * dim`), which
+    `BatchedEnv.get_observations` copies into contiguous tensors for its consumers.
 
     The values of a tensor returned by `push`/`current` survive the next push (a move to the front
     writes frames [0, frames), which a window at the end never overlaps while capacity >= 2 * frames),
     but not a `reset` in the next step: it zeroes the history of the reset envs in the new window,
     which shares all but one frame with the old one. A consumer that keeps an observation across a
-    step must copy it (AstroPPO.act does; rsl_rl's PPO stores it only after the step).
+    step must copy it (BatchedEnv.get_observations does, for every consumer).
     """
 
     def __init__(self, num_envs: int, frames: int, dim: int, device: str, capacity: int = 0):

@@ -66,7 +66,7 @@ class WarpSim:
         self.model, self.index = model, index
         self.num_worlds, self.substeps = num_worlds, substeps
         self.dt = model.opt.timestep * substeps
-        self.device = torch.device("cpu" if warp_device(device) == "cpu" else warp_device(device))
+        self.device = torch.device(warp_device(device))
         self.wp_device = wp.get_device(warp_device(device))
         d = mujoco.MjData(model)
         mujoco.mj_forward(model, d)
@@ -82,6 +82,7 @@ class WarpSim:
         self._ctrl, self._act, self._warm = t(self._d.ctrl), t(self._d.act), t(self._d.qacc_warmstart)
         self._probe = {k: t(getattr(self._probe_d, k)) for k in ("qpos", "qvel", "sensordata", "ctrl")}
         self.diverged = torch.zeros(num_worlds, dtype=torch.bool, device=self.device)
+        self._sum = torch.zeros(2, num_worlds, device=self.device)  # per-world sums of qpos, qvel (the NaN test)
         self._joint_mid = torch.as_tensor(index.joint_mid, dtype=torch.float32, device=self.device)
         self._ctrl.copy_(self._joint_mid)
         self._graph = None
@@ -122,8 +123,11 @@ class WarpSim:
         else:
             with self._wp.ScopedDevice(self.wp_device):
                 self._substeps()
-        finite = torch.isfinite(self.qpos).all(dim=-1) & torch.isfinite(self.qvel).all(dim=-1)
-        torch.logical_not(finite, out=self.diverged)
+        q, v = self._sum
+        torch.sum(self.qpos, dim=-1, out=q)
+        torch.sum(self.qvel, dim=-1, out=v)
+        q.add_(v).sub_(q)  # 0 where the state is finite, NaN where a NaN or an Inf entered it
+        torch.ne(q, q, out=self.diverged)
         return self.diverged
 
     def probe_sensors(self, states: np.ndarray) -> np.ndarray:

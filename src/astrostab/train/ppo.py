@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import torch
 from rsl_rl.algorithms import PPO
-from tensordict import TensorDict
 
 from astrostab.train.config import PolicyCfg, scheduled_learning_rate, scheduled_std
 
@@ -39,12 +38,6 @@ class AstroPPO(PPO):
                  {"params": list(self.critic.parameters()), "lr": critic_learning_rate}],
                 lr=self.learning_rate,
             )
-
-    def act(self, obs: TensorDict) -> torch.Tensor:
-        """PPO.act on a copy of `obs`: the env's observations are views of its frame stacks, and a reset in the
-        next step zeroes the frames they share, so rsl_rl (which stores the transition after that step) kept
-        the last observation of every ending episode with all but its oldest frame zeroed."""
-        return super().act(obs.clone())
 
     def set_learning_rate(self, lr: float) -> None:
         """The actor's rate (and the critic's, unless it has its own group), as rsl_rl logs it."""
