@@ -6,3 +6,36 @@ import os
 
 # MuJoCo picks its GL backend when it is first imported: headless EGL, before any test imports it.
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+import pytest
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _no_teacher_stage():
+    """The cpu preset of `stabilize` runs the teacher stage (minutes) after PPO; tests of PPO, resume and the
+    CLI, module-scoped fixtures included, stop at PPO's last iteration. Tests marked `teacher_stage` get the
+    real stage back (below)."""
+    from astrostab.train import teacher
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(teacher, "run_stage", lambda *a, **k: None)
+    yield
+    mp.undo()
+
+
+@pytest.fixture(autouse=True)
+def _real_teacher_stage_when_marked(request, monkeypatch):
+    if request.node.get_closest_marker("teacher_stage"):
+        from astrostab.train import teacher
+
+        monkeypatch.setattr(teacher, "run_stage", REAL_RUN_STAGE)
+
+
+def _real_run_stage():
+    from astrostab.train import teacher
+
+    return teacher.run_stage
+
+
+REAL_RUN_STAGE = _real_run_stage()

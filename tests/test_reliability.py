@@ -132,7 +132,7 @@ def test_one_and_two_simulation_threads_train_identically(tmp_path):
 KILL_RUN = ["--preset", "cpu", "--seed", "5", "--iterations", "6", "--num-envs", "4",
             "--set", "runner.num_steps_per_env=8", "--set", "runner.save_interval=2",
             "--set", "runner.latest_interval=0",  # else the rolling save right after row 3 races the kill
-            "--set", "runner.torch_threads=1", *SMALL_NETS]
+            "--set", "runner.torch_threads=1", "--set", "teacher.enabled=false", *SMALL_NETS]
 
 
 def test_sigkill_then_resume_logs_each_iteration_once_and_matches_an_uninterrupted_run(tmp_path):

@@ -20,6 +20,10 @@ def _checkpoint(path: str) -> Path:
 
         if not (p / "model_latest.pt").is_file() and not list(p.glob("model_*.pt")):
             raise FileNotFoundError(f"--checkpoint {p}: a directory without checkpoints (model_*.pt)")
+        from astrostab.train.teacher import STUDENT_FILE
+
+        if (p / STUDENT_FILE).is_file():  # the distilled student is the run's policy
+            return p / STUDENT_FILE
         found, _ = latest_checkpoint(p)
         return found
     if not p.is_file():
@@ -155,6 +159,28 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise ValueError(f"--video-every must be >= 0, got {args.video_every}")
     train(cfg, run_dir, resume=bool(args.resume), verbose=args.verbose, video_every=args.video_every,
           logger=args.logger)
+    return 0
+
+
+def _cmd_distill(args: argparse.Namespace) -> int:
+    """The teacher stage alone, from a trained policy: tilt-table search (or a saved table), DAgger, a student."""
+    import shutil
+
+    from astrostab.config import apply_overrides
+    from astrostab.eval.policy import load_policy
+    from astrostab.train.teacher import TABLE_FILE, run_stage
+
+    checkpoint = _checkpoint(args.checkpoint) if args.checkpoint else _shipped(args.task)
+    _, cfg, payload = load_policy(checkpoint)
+    cfg = apply_overrides(cfg, list(args.set))
+    run_dir = Path(args.run_dir)
+    table = Path(args.table) if args.table else None
+    if table is not None and not table.is_file():
+        raise FileNotFoundError(f"--table {table}: no such file")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if table is not None and table.resolve() != (run_dir / TABLE_FILE).resolve():
+        shutil.copyfile(table, run_dir / TABLE_FILE)
+    run_stage(cfg, run_dir, payload, log=lambda m: print(m, flush=True))
     return 0
 
 
@@ -373,6 +399,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rsl_rl's log writer (wandb needs the wandb package and WANDB_PROJECT or a login)")
     p.add_argument("--verbose", action="store_true", help="print rsl_rl's full block every iteration")
     p.set_defaults(fn=_cmd_train)
+    p = sub.add_parser("distill", help="the teacher stage alone: a tilt-table teacher distilled into a policy")
+    _task_arg(p)
+    p.add_argument("--checkpoint", default=None, metavar="PATH", help="policy to start from (default: shipped)")
+    p.add_argument("--run-dir", required=True, help="where the table and model_student.pt go")
+    p.add_argument("--table", default=None, metavar="NPZ", help="a saved teacher_table.npz: its bins are not searched")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override teacher.* (or any) keys")
+    p.set_defaults(fn=_cmd_distill)
     p = sub.add_parser("config", help="every config key of a task's preset: value, allowed range, meaning")
     _task_arg(p)
     p.add_argument("--preset", choices=list(RECIPES), default=None, help="default: the task's cpu recipe")

@@ -71,6 +71,7 @@ class StabilizeEnv(BatchedEnv):
         self.curriculum = Curriculum(cfg.curriculum, self._curriculum_scales(), cfg.terminations.ang_vel_min_radps)
         self._build_buffers()
         self._target_from_start = self.task.target.mode == "start"  # read on every reset
+        self._held_starts: tuple[torch.Tensor, torch.Tensor, np.ndarray] | None = None  # hold_starts()
         self.reset()
         self._sync_thresholds()
         if cfg.compile_mdp:
@@ -356,7 +357,11 @@ class StabilizeEnv(BatchedEnv):
     def _reset_envs(self, ids: torch.Tensor) -> None:
         """New random starts for `ids`, resampled until none touches the capsule (Section 3.1)."""
         ids_np = ids.cpu().numpy()
-        qpos, qvel, sens = self._sample_contact_free(len(ids_np))
+        if self._held_starts is not None:  # a planner's given starts, one per env
+            q, v, sn = self._held_starts
+            qpos, qvel, sens = q[ids_np], v[ids_np], sn[ids_np]
+        else:
+            qpos, qvel, sens = self._sample_contact_free(len(ids_np))
         self.sim.set_state(ids_np, qpos.numpy(), qvel.numpy(), sens)
         self.cohort.started(ids)
         s = self.state
@@ -371,6 +376,19 @@ class StabilizeEnv(BatchedEnv):
         self.episode_sums[:, ids] = 0.0
         self.stable_steps[ids] = 0
         self._ang_window[ids] = 0.0
+
+    def hold_starts(self, qpos: torch.Tensor | None, qvel: torch.Tensor | None = None) -> None:
+        """Make every later reset of env i start from (qpos[i], qvel[i]) instead of a random draw, so that a
+        planner can hold candidates on given starts (None: draw again). Float64 CPU tensors (num_envs, nq/nv)."""
+        if qpos is None:
+            self._held_starts = None
+            return
+        if qpos.shape != (self.num_envs, self.index.nq) or qvel is None or qvel.shape != (self.num_envs, self.index.nv):
+            raise ValueError(f"hold_starts: need qpos ({self.num_envs}, {self.index.nq}) and qvel "
+                             f"({self.num_envs}, {self.index.nv}), got {tuple(qpos.shape)} and "
+                             f"{None if qvel is None else tuple(qvel.shape)}")
+        q, v = qpos.to(torch.float64).clone(), qvel.to(torch.float64).clone()
+        self._held_starts = (q, v, self._probe(q, v))
 
     def _sample_contact_free(self, k: int) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
         """Sample k starts; also return the sensors at the accepted starts (k, nsensordata)."""

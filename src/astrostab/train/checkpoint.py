@@ -86,6 +86,8 @@ def slim_policy(src: str | Path, dst: str | Path) -> Path:
         "env_state": {"curriculum": payload["env_state"]["curriculum"]},
         "infos": payload.get("infos", {}),
     }
+    if "teacher_table" in payload:  # a distilled student keeps the table it was taught
+        slim["teacher_table"] = payload["teacher_table"]
     return save_checkpoint(slim, dst)
 
 

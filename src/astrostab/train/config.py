@@ -119,6 +119,55 @@ class RunnerCfg:
 
 
 @dataclass
+class TeacherCfg:
+    """Ours (issue 20): after PPO, a privileged teacher (one brace offset per bin of the start attitude, found by
+    CEM on batched rollouts) distilled into the paper's actor with DAgger. docs/paper-map.md, experiments.md D1."""
+
+    enabled: bool = False
+    """Run the stage after PPO's last iteration; the student becomes the run's policy (model_student.pt)."""
+    axes: tuple[int, ...] = bounded((0, 1, 2), 0, 2)
+    """Start rotation axes searched (0 roll, 1 pitch, 2 yaw); a bin of an axis not searched keeps the brace."""
+    bin_deg: float = bounded(5.0, 0.5, 90.0)
+    """Width of an attitude bin; bins span the final level's Euler range."""
+    pool: int = bounded(6000, 1, 1_000_000)
+    """Final-level starts drawn for the search (each bin samples its rounds' starts from them)."""
+    population: int = bounded(16, 2, 4096)
+    """CEM candidates per round (candidate 0 is the current mean)."""
+    starts_per_candidate: int = bounded(16, 1, 4096)
+    """Starts each candidate is held on per round (the same starts for every candidate)."""
+    rounds: int = bounded(8, 1, 1000)
+    """CEM rounds per bin."""
+    elite: int = bounded(4, 1, 4096)
+    """Candidates whose mean and std the next round samples around."""
+    init_std: float = bounded(0.2, 0.0, 10.0, open_lo=True)
+    """Std of the first round's offsets (action space)."""
+    min_std: float = bounded(0.02, 0.0, 10.0)
+    """Floor of the CEM std."""
+    validation_starts: int = bounded(64, 0, 100_000)
+    """New starts on which a bin's offset must beat the brace to be kept (0: keep it unchecked)."""
+    dagger_rounds: int = bounded(8, 0, 1000)
+    """Student rollouts after the teacher's (round 0); each is labelled by the teacher and added."""
+    dagger_envs: int = bounded(128, 1, 1_000_000)
+    """Envs of a DAgger rollout."""
+    dagger_steps: int = bounded(600, 1, 100_000)
+    """Env steps of a DAgger rollout."""
+    sample_every: int = bounded(2, 1, 1000)
+    """Keep every n-th step of a rollout as a training sample."""
+    epochs: int = bounded(4, 1, 1000)
+    """Passes over all samples so far after each round."""
+    learning_rate: float = bounded(3e-4, 0.0, 1.0, open_lo=True)
+    """Adam rate of the regression (the actor's mean on the teacher's action, MSE)."""
+    batch_size: int = bounded(512, 1, 1_000_000)
+    """Samples per gradient step."""
+
+    def check(self, prefix: str) -> None:
+        if self.elite > self.population:
+            raise ConfigError(
+                f"config key '{prefix}.elite' = {self.elite} must not exceed '{prefix}.population' = {self.population}"
+            )
+
+
+@dataclass
 class TrainCfg:
     """Everything a training run needs; written resolved into the run directory."""
 
@@ -128,6 +177,7 @@ class TrainCfg:
     policy: PolicyCfg = field(default_factory=PolicyCfg)
     ppo: PPOCfg = field(default_factory=PPOCfg)
     runner: RunnerCfg = field(default_factory=RunnerCfg)
+    teacher: TeacherCfg = field(default_factory=TeacherCfg)
 
     def check(self, prefix: str) -> None:
         from astrostab.tasks import TASKS
@@ -167,6 +217,7 @@ def cpu(task: str = "stabilize") -> TrainCfg:
     p.init_std, p.final_std, p.std_anneal_iterations = 0.3, 0.2, 200
     p.std_lin_vel_ratio, p.std_cap_scales_lr = 5.0, True
     p.actor_output_gain = 0.0
+    cfg.teacher.enabled = task == "stabilize"  # its table reads the start attitude, which is the target there
     return cfg
 
 
@@ -190,6 +241,7 @@ ADDED_KEYS = (
     "env.sim.backend",
     "task",
     "runner.device",
+    "teacher",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 

@@ -18,6 +18,7 @@ from rsl_rl.runners import OnPolicyRunner
 
 from astrostab.config import to_dict, validate
 from astrostab.env import StabilizeEnv
+from astrostab.train import teacher
 from astrostab.train.checkpoint import (
     LATEST,
     CheckpointError,
@@ -332,4 +333,7 @@ def train(
     remaining = cfg.runner.max_iterations - runner.current_learning_iteration
     if remaining > 0:
         runner.learn(remaining)
+    if cfg.teacher.enabled and rank == 0 and not (run_dir / teacher.STUDENT_FILE).is_file():
+        _, payload = latest_checkpoint(run_dir)  # PPO's last iteration
+        teacher.run_stage(cfg, run_dir, payload, log=lambda m: print(m, flush=True))
     return runner

@@ -1,0 +1,222 @@
+"""A privileged teacher distilled into the paper's actor (ours, issue 20; docs/experiments.md C4, D1).
+
+The open-loop brace loses the starts rotated in roll or pitched forward: bracing pulls the body toward the
+capsule's axes, away from the attitude it must hold. One brace offset per bin of the start attitude (a start is
+rotated about one axis by a uniform angle, Section 3.5) wins most of them. The teacher finds that table by CEM
+over batched rollouts from given final-level starts (privileged: it reads the start attitude and replays starts),
+and DAgger regresses the paper's actor (15 frames of Table 1, which give the start attitude through the Euler
+angles and q_diff) on the teacher's action in the states the student itself visits.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+from rsl_rl.models import MLPModel
+
+from astrostab.env import StabilizeEnv
+from astrostab.env.terminations import REASONS
+from astrostab.train.config import TeacherCfg, TrainCfg
+
+SUCCESS = REASONS.index("success")
+TABLE_FILE = "teacher_table.npz"
+STUDENT_FILE = "model_student.pt"
+
+
+def bins_per_axis(tc: TeacherCfg, max_deg: float) -> int:
+    return max(1, math.ceil(2.0 * max_deg / tc.bin_deg - 1e-9))
+
+
+def attitude_bin(quat_wxyz: torch.Tensor, bin_deg: float, max_deg: float, nb: int) -> torch.Tensor:
+    """Bin axis * nb + angle bin of each one-axis start rotation (the largest of x, y, z names the axis)."""
+    xyz = quat_wxyz[:, 1:]
+    axis = xyz.abs().argmax(dim=1)
+    angle = 2.0 * torch.rad2deg(torch.atan2(xyz.gather(1, axis[:, None])[:, 0], quat_wxyz[:, 0]))
+    return axis * nb + ((angle + max_deg) / bin_deg).floor().long().clamp(0, nb - 1)
+
+
+class TiltTable:
+    """The teacher: a brace offset (action space) per attitude bin, read from the episode's target attitude."""
+
+    def __init__(self, offsets: torch.Tensor, bin_deg: float, max_deg: float):
+        self.offsets, self.bin_deg, self.max_deg = offsets, bin_deg, max_deg
+        self.nb = offsets.shape[0] // 3
+
+    def __call__(self, target_quat: torch.Tensor) -> torch.Tensor:
+        return self.offsets[attitude_bin(target_quat, self.bin_deg, self.max_deg, self.nb)]
+
+
+def first_episodes(env: StabilizeEnv, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(won, fitness) of each env's first episode from its held start under its constant action. Fitness of a
+    loss: -log of the smallest max(v / v_min, dtheta / theta_min, |w| / w_min) it reached, plus its longest calm
+    run as a fraction of the dwell window; a win scores 10 and more (earlier is better)."""
+    n = env.num_envs
+    env.reset()
+    p, s = env.curriculum.params, env.state
+    v_min, th_min, w_min = p.lin_vel_min_mps, math.radians(p.attitude_min_deg), p.ang_vel_min_radps
+    ended = torch.zeros(n, dtype=torch.bool)
+    won = torch.zeros(n, dtype=torch.bool)
+    end_step = torch.zeros(n)
+    closest = torch.full((n,), math.inf)
+    calm = torch.zeros(n, dtype=torch.long)
+    for t in range(env.max_episode_length):
+        _, _, dones, _ = env.step(actions)
+        live = ~ended
+        now = torch.stack([s.lin_speed / v_min, s.attitude_error / th_min, s.ang_speed / w_min], -1).amax(-1)
+        closest = torch.where(live, torch.minimum(closest, now), closest)
+        calm = torch.where(live, torch.maximum(calm, env.stable_steps), calm)
+        new = dones & live
+        won |= new & (env.reason == SUCCESS)
+        end_step[new] = t + 1
+        ended |= dones
+        if bool(ended.all()):
+            break
+    fit = -torch.log(closest) + calm.clamp_max(env.dwell_steps) / env.dwell_steps
+    return won, torch.where(won, 11.0 - end_step / env.max_episode_length, fit)
+
+
+def _draw_pool(env: StabilizeEnv, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    env.hold_starts(None)
+    qs, vs = [], []
+    while sum(len(q) for q in qs) < n:
+        env.reset()
+        qs.append(torch.as_tensor(env.sim.qpos, dtype=torch.float64).cpu().clone())
+        vs.append(torch.as_tensor(env.sim.qvel, dtype=torch.float64).cpu().clone())
+    return torch.cat(qs)[:n], torch.cat(vs)[:n]
+
+
+def _hold(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor):
+    env.hold_starts(q, v)
+    return first_episodes(env, actions)
+
+
+def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None] = print) -> TiltTable:
+    """CEM per attitude bin, each bin's result saved to `path` as it finishes (a rerun continues from it)."""
+    tc = cfg.teacher
+    env = StabilizeEnv(cfg.env, num_envs=tc.population * tc.starts_per_candidate, seed=seed, task=cfg.task)
+    env.curriculum.pin("final")
+    max_deg = float(max(env.curriculum.params.euler_range_deg))
+    nb = bins_per_axis(tc, max_deg)
+    offsets, done = torch.zeros(3 * nb, env.num_actions), []
+    if path.is_file():
+        saved = np.load(path)
+        if saved["offsets"].shape == tuple(offsets.shape) and float(saved["bin_deg"]) == tc.bin_deg:
+            offsets, done = torch.from_numpy(saved["offsets"]), [int(b) for b in saved["done"]]
+    pool_q, pool_v = _draw_pool(env, tc.pool)
+    pool_bin = attitude_bin(pool_q[:, 3:7].float(), tc.bin_deg, max_deg, nb)
+    gen = torch.Generator().manual_seed(seed)
+    pop, per, k = tc.population, tc.starts_per_candidate, env.num_envs
+    t0 = time.time()
+    for b in [a * nb + i for a in tc.axes for i in range(nb)]:
+        if b in done:
+            continue
+        idx = (pool_bin == b).nonzero().squeeze(-1)
+        if len(idx) == 0:
+            done.append(b)
+            continue
+        mean, std = torch.zeros(env.num_actions), torch.full((env.num_actions,), tc.init_std)
+        for _ in range(tc.rounds):
+            cand = mean + std * torch.randn(pop, env.num_actions, generator=gen)
+            cand[0] = mean
+            starts = idx[torch.randint(len(idx), (per,), generator=gen)]
+            _, fit = _hold(env, pool_q[starts].repeat(pop, 1), pool_v[starts].repeat(pop, 1),
+                           cand.repeat_interleave(per, 0))
+            elite = cand[fit.view(pop, per).mean(1).argsort(descending=True)[: tc.elite]]
+            spread = elite.std(0) if len(elite) > 1 else torch.zeros_like(mean)
+            mean, std = elite.mean(0), spread.clamp_min(tc.min_std)
+        kept, note = mean, ""
+        if tc.validation_starts:  # the offset must beat the brace on new starts of the bin, else the brace
+            m = min(tc.validation_starts, k // 2)
+            starts = idx[torch.randint(len(idx), (m,), generator=gen)]
+            q, v = pool_q[starts].repeat(2, 1), pool_v[starts].repeat(2, 1)
+            acts = torch.cat([mean.expand(m, -1), torch.zeros(m, env.num_actions)])
+            pad = k - 2 * m
+            won, _ = _hold(env, torch.cat([q, q[:1].expand(pad, -1)]), torch.cat([v, v[:1].expand(pad, -1)]),
+                           torch.cat([acts, acts[:1].expand(pad, -1)]))
+            table_wins, brace_wins = int(won[:m].sum()), int(won[m : 2 * m].sum())
+            if table_wins <= brace_wins:
+                kept = torch.zeros_like(mean)
+            note = f"; validation {table_wins}/{m} vs brace {brace_wins}/{m}"
+        offsets[b] = kept
+        done.append(b)
+        _save_table(path, offsets, done, tc.bin_deg, max_deg)
+        log(f"teacher: bin {b} ({len(idx)} pool starts){note}; {time.time() - t0:.0f} s")
+    env.close()
+    return TiltTable(offsets, tc.bin_deg, max_deg)
+
+
+def _save_table(path: Path, offsets: torch.Tensor, done: list[int], bin_deg: float, max_deg: float) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, offsets=offsets.numpy(), done=np.array(sorted(done)), bin_deg=bin_deg, max_deg=max_deg)
+    os.replace(tmp, path)
+
+
+@torch.no_grad()
+def _collect(env: StabilizeEnv, actor: MLPModel, teacher: TiltTable, tc: TeacherCfg, use_teacher: bool):
+    obs = env.get_observations()
+    xs, ys, wins, ends = [], [], 0, 0
+    for t in range(tc.dagger_steps):
+        label = teacher(env.state.target_quat)
+        if t % tc.sample_every == 0:
+            xs.append(obs["actor"])
+            ys.append(label)
+        obs, _, dones, _ = env.step(label if use_teacher else actor(obs))
+        ends += int(dones.sum())
+        wins += int((dones & (env.reason == SUCCESS)).sum())
+    return torch.cat(xs), torch.cat(ys), wins, ends
+
+
+def distill(cfg: TrainCfg, actor: MLPModel, teacher: TiltTable, seed: int,
+            log: Callable[[str], None] = print) -> MLPModel:
+    """DAgger: round 0 rolls out the teacher, later rounds the student; the actor's mean is regressed (MSE) on
+    the teacher's action over all rounds so far. The observation normaliser stays as PPO left it."""
+    tc = cfg.teacher
+    env = StabilizeEnv(cfg.env, num_envs=tc.dagger_envs, seed=seed, task=cfg.task)
+    env.curriculum.pin("final")
+    env.reset()
+    opt = torch.optim.Adam(actor.mlp.parameters(), lr=tc.learning_rate)
+    gen = torch.Generator().manual_seed(seed)
+    xs, ys = [], []
+    for r in range(tc.dagger_rounds + 1):
+        actor.eval()
+        x, y, wins, ends = _collect(env, actor, teacher, tc, use_teacher=r == 0)
+        log(f"teacher: DAgger round {r}, {'teacher' if r == 0 else 'student'} won {wins}/{ends} episodes")
+        xs.append(x)
+        ys.append(y)
+        data_x, data_y = torch.cat(xs), torch.cat(ys)
+        actor.train()
+        for _ in range(tc.epochs):
+            for idx in torch.randperm(len(data_x), generator=gen).split(tc.batch_size):
+                pred = actor.mlp(actor.obs_normalizer(data_x[idx]))
+                loss = torch.nn.functional.mse_loss(pred, data_y[idx])
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+    actor.eval()
+    env.close()
+    return actor
+
+
+def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], None] = print) -> Path:
+    """Search the table (or continue run_dir's), distil it into the payload's actor, write model_student.pt:
+    the payload with the student's weights and the teacher's table."""
+    from astrostab.config import to_dict
+    from astrostab.eval.policy import build_actor
+    from astrostab.train.checkpoint import save_checkpoint
+
+    seed = cfg.runner.seed
+    table = search_table(cfg, run_dir / TABLE_FILE, seed + 1, log)
+    actor = build_actor(cfg)
+    actor.load_state_dict(payload["actor_state_dict"])
+    distill(cfg, actor, table, seed + 2, log)
+    out = run_dir / STUDENT_FILE
+    student = {"actor_state_dict": actor.state_dict(), "teacher_table": table.offsets, "config": to_dict(cfg)}
+    save_checkpoint({**payload, **student}, out)
+    log(f"teacher: wrote {out}")
+    return out

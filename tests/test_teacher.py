@@ -1,0 +1,131 @@
+"""The teacher stage: attitude bins, held starts, the CEM table search and DAgger into the paper's actor."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from astrostab.cli import main
+from astrostab.config import ConfigError, apply_overrides
+from astrostab.env import StabilizeEnv
+from astrostab.eval.policy import build_actor, load_policy
+from astrostab.train import teacher
+from astrostab.train.config import cpu
+
+TINY_STAGE = ["--set", "teacher.pool=32", "--set", "teacher.population=2", "--set", "teacher.starts_per_candidate=2",
+              "--set", "teacher.elite=1", "--set", "teacher.rounds=1", "--set", "teacher.axes=0,",
+              "--set", "teacher.bin_deg=25", "--set", "teacher.validation_starts=2", "--set", "teacher.dagger_rounds=1",
+              "--set", "teacher.dagger_envs=2", "--set", "teacher.dagger_steps=8"]
+
+
+def _quat(axis: int, deg: float) -> torch.Tensor:
+    q = torch.zeros(4)
+    q[0], q[1 + axis] = math.cos(math.radians(deg) / 2), math.sin(math.radians(deg) / 2)
+    return q
+
+
+def test_attitude_bin_reads_the_axis_and_signed_angle_of_a_one_axis_rotation():
+    quats = torch.stack([_quat(0, -22.0), _quat(0, 22.0), _quat(1, 7.0), _quat(1, -0.5), _quat(2, 24.9),
+                         _quat(2, 40.0)])
+    bins = teacher.attitude_bin(quats, 5.0, 25.0, 10)
+    assert bins.tolist() == [0, 9, 16, 14, 29, 29], "beyond the range clamps to the last bin"
+
+
+def test_hold_starts_restarts_every_episode_from_the_given_start():
+    cfg = cpu()
+    env = StabilizeEnv(cfg.env, num_envs=3, seed=4)
+    try:
+        env.curriculum.pin("final")
+        env.reset()
+        q, v = env.sim.qpos.clone().to(torch.float64), env.sim.qvel.clone().to(torch.float64)
+        env.reset()
+        assert not torch.allclose(env.sim.qpos, q.to(env.sim.qpos.dtype)), "a plain reset draws new starts"
+        env.hold_starts(q, v)
+        env.reset()
+        assert torch.equal(env.sim.qpos.to(torch.float64), q)
+        assert torch.allclose(env.state.target_quat, (q[:, 3:7] / q[:, 3:7].norm(dim=1, keepdim=True)).float())
+        env.reset_envs(torch.tensor([1]))
+        assert torch.equal(env.sim.qpos.to(torch.float64)[1], q[1]), "an auto-reset also restarts from it"
+        with pytest.raises(ValueError, match="hold_starts: need qpos"):
+            env.hold_starts(q[:2], v[:2])
+        env.hold_starts(None)
+        env.reset()
+        assert not torch.allclose(env.sim.qpos.to(torch.float64), q)
+    finally:
+        env.close()
+
+
+def test_first_episodes_is_deterministic_per_start_and_ranks_wins_first():
+    cfg = cpu()
+    env = StabilizeEnv(cfg.env, num_envs=4, seed=0)
+    try:
+        env.curriculum.pin("final")
+        env.reset()
+        q = env.sim.qpos[:2].to(torch.float64).repeat(2, 1)  # starts a, b, a, b
+        v = env.sim.qvel[:2].to(torch.float64).repeat(2, 1)
+        env.hold_starts(q, v)
+        won, fit = teacher.first_episodes(env, torch.zeros(4, env.num_actions))
+        assert torch.equal(won[:2], won[2:]) and torch.allclose(fit[:2], fit[2:]), "MuJoCo is deterministic"
+        assert bool(((fit >= 10.0) == won).all()), "a win outscores every loss"
+    finally:
+        env.close()
+
+
+def test_distill_moves_the_actor_onto_the_teachers_actions():
+    cfg = apply_overrides(cpu(), ["teacher.dagger_rounds=2", "teacher.dagger_envs=4", "teacher.dagger_steps=30",
+                                  "teacher.sample_every=1", "teacher.epochs=30", "teacher.learning_rate=1e-3",
+                                  "teacher.batch_size=16"])
+    torch.manual_seed(0)
+    actor = build_actor(cfg)
+    offsets = torch.zeros(30, 26)
+    offsets[:, 3] = 0.2  # one joint's offset, whatever the bin
+    table = teacher.TiltTable(offsets, 5.0, 25.0)
+    env = StabilizeEnv(cfg.env, num_envs=4, seed=9)
+    env.curriculum.pin("final")
+    obs = env.get_observations()
+    with torch.no_grad():
+        before = (actor(obs) - table(env.state.target_quat)).abs()
+    teacher.distill(cfg, actor, table, seed=1, log=lambda m: None)
+    with torch.no_grad():
+        after = (actor(obs) - table(env.state.target_quat)).abs()
+    env.close()
+    assert after[:, 3].mean() < 0.25 * before[:, 3].mean(), (before[:, 3], after[:, 3])
+    assert after.mean() < 0.7 * before.mean(), "and the other joints toward 0"
+
+
+def test_teacher_config_rejects_an_elite_larger_than_the_population():
+    with pytest.raises(ConfigError, match=r"teacher\.elite"):
+        apply_overrides(cpu(), ["teacher.elite=20", "teacher.population=4"])
+
+
+@pytest.mark.teacher_stage
+def test_distill_command_writes_a_table_and_a_student_the_cli_picks(tmp_path, capsys):
+    run = tmp_path / "d"
+    assert main(["distill", "--run-dir", str(run), *TINY_STAGE]) == 0
+    out = capsys.readouterr().out
+    assert out.count("teacher: bin") == 2 and "DAgger round 1" in out
+    table = run / teacher.TABLE_FILE
+    assert table.is_file() and (run / teacher.STUDENT_FILE).is_file()
+    _, _, payload = load_policy(run / teacher.STUDENT_FILE)
+    assert payload["teacher_table"].shape == (6, 26), "3 axes x 2 bins of 25 degrees"
+    assert payload["config"]["teacher"]["bin_deg"] == 25.0
+    assert main(["eval", "--checkpoint", str(run), "--seeds", "1", "--episodes", "1", "--level", "final"]) == 0
+    assert "level 21" in capsys.readouterr().out
+    again = tmp_path / "again"
+    assert main(["distill", "--run-dir", str(again), "--table", str(table), *TINY_STAGE]) == 0
+    assert "teacher: bin" not in capsys.readouterr().out, "a saved table's bins are not searched again"
+
+
+@pytest.mark.teacher_stage
+def test_train_runs_the_teacher_stage_after_ppo(tmp_path):
+    run = tmp_path / "run"
+    assert main(["train", "--seed", "3", "--iterations", "1", "--run-dir", str(run), "--num-envs", "4",
+                 "--set", "runner.num_steps_per_env=8", *TINY_STAGE]) == 0
+    assert (run / teacher.STUDENT_FILE).is_file() and (run / "model_0.pt").is_file()
+    student = torch.load(run / teacher.STUDENT_FILE, weights_only=True)
+    ppo = torch.load(run / "model_0.pt", weights_only=True)
+    moved = [k for k in ppo["actor_state_dict"] if k.startswith("mlp.")
+             and not torch.equal(ppo["actor_state_dict"][k], student["actor_state_dict"][k])]
+    assert moved, "DAgger changed the actor's weights"
