@@ -129,3 +129,79 @@ def test_train_runs_the_teacher_stage_after_ppo(tmp_path):
     moved = [k for k in ppo["actor_state_dict"] if k.startswith("mlp.")
              and not torch.equal(ppo["actor_state_dict"][k], student["actor_state_dict"][k])]
     assert moved, "DAgger changed the actor's weights"
+
+
+def _synthetic_search(monkeypatch, tmp_path, stop_after: int | None = None):
+    """search_table on a made-up pool (20 starts rolled -10 deg, 20 rolled +10 deg) and a made-up rollout whose
+    fitness is -|a - target of the start's bin|^2: CEM must find bin 0's target, and bin 1's target is the brace."""
+    cfg = apply_overrides(cpu(), ["teacher.axes=0,", "teacher.bin_deg=25", "teacher.population=32",
+                                  "teacher.starts_per_candidate=1", "teacher.rounds=40", "teacher.elite=6",
+                                  "teacher.init_std=0.3", "teacher.validation_starts=4"])
+    quats = torch.stack([_quat(0, -10.0)] * 20 + [_quat(0, 10.0)] * 20).double()
+    pool_q = torch.zeros(40, 33, dtype=torch.float64)
+    pool_q[:, 3:7] = quats
+    target = torch.zeros(6, 26)
+    target[0] = 0.3  # every joint: the brace is far from it
+
+    def hold(env, q, v, actions):
+        assert q.shape[0] == env.num_envs == 32, "every batch fills the search env (padded validation included)"
+        b = teacher.attitude_bin(q[:, 3:7].float(), 25.0, 25.0, 2)
+        fit = -((actions - target[b]) ** 2).sum(1)
+        return fit > -0.5, fit
+
+    monkeypatch.setattr(teacher, "_draw_pool", lambda env, n: (pool_q, torch.zeros(40, 32, dtype=torch.float64)))
+    monkeypatch.setattr(teacher, "_hold", hold)
+    path = tmp_path / teacher.TABLE_FILE
+    seen = []
+
+    def log(msg):
+        seen.append(msg)
+        if stop_after is not None and len(seen) == stop_after:
+            raise KeyboardInterrupt  # a kill between two bins
+
+    return cfg, path, log, seen
+
+
+def test_search_table_finds_each_bins_offset_keeps_the_brace_where_it_is_as_good_and_resumes_exactly(
+        monkeypatch, tmp_path):
+    cfg, path, log, seen = _synthetic_search(monkeypatch, tmp_path)
+    table = teacher.search_table(cfg, path, seed=3, log=log).offsets
+    assert len(seen) == 2 and "held-out starts: offset 4/4, brace 0/4" in seen[0]
+    assert float((table[0] - 0.3).abs().max()) < 0.15, table[0]
+    assert torch.equal(table[1], torch.zeros(26)), "bin 1's brace ties the offset on held-out starts: the brace"
+    assert torch.equal(table[2:], torch.zeros(4, 26)), "axes not searched keep the brace"
+
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    cfg, path2, log2, _ = _synthetic_search(monkeypatch, killed, stop_after=1)
+    with pytest.raises(KeyboardInterrupt):
+        teacher.search_table(cfg, path2, seed=3, log=log2)
+    assert teacher.load_table(path2)[1] == [0], "the first bin was saved before the kill"
+    resumed = teacher.search_table(cfg, path2, seed=3, log=lambda m: None).offsets
+    assert torch.equal(resumed, table), "a resumed search gives the uninterrupted table"
+
+
+def test_a_table_file_that_is_not_one_is_a_one_line_error(tmp_path):
+    bad = tmp_path / "t.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match=r"not a teacher_table\.npz"):
+        teacher.load_table(bad)
+
+
+def test_the_teacher_stage_refuses_a_task_with_a_fixed_target():
+    with pytest.raises(ConfigError, match=r"teacher\.enabled"):
+        apply_overrides(cpu("reorient"), ["teacher.enabled=true"])
+
+
+@pytest.mark.teacher_stage
+def test_a_run_trained_on_distils_again_and_a_run_dir_means_its_latest_student(tmp_path):
+    from astrostab.cli import _checkpoint
+    from astrostab.train.checkpoint import load_checkpoint
+
+    run = tmp_path / "run"
+    args = ["--seed", "3", "--num-envs", "4", "--set", "runner.num_steps_per_env=8", *TINY_STAGE]
+    assert main(["train", "--iterations", "1", "--run-dir", str(run), *args]) == 0
+    assert load_checkpoint(run / teacher.STUDENT_FILE, ("iter",))["iter"] == 1
+    assert main(["train", "--resume", str(run), "--iterations", "2"]) == 0
+    assert load_checkpoint(run / teacher.STUDENT_FILE, ("iter",))["iter"] == 2, "distilled from iteration 2's PPO"
+    assert _checkpoint(str(run)) == run / teacher.STUDENT_FILE

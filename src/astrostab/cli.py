@@ -16,15 +16,17 @@ def _checkpoint(path: str) -> Path:
     """A checkpoint file, or a run directory's newest valid checkpoint."""
     p = Path(path)
     if p.is_dir():
-        from astrostab.train.checkpoint import latest_checkpoint
-
-        if not (p / "model_latest.pt").is_file() and not list(p.glob("model_*.pt")):
-            raise FileNotFoundError(f"--checkpoint {p}: a directory without checkpoints (model_*.pt)")
+        from astrostab.train.checkpoint import POLICY_KEYS, checkpoints_in, latest_checkpoint, load_checkpoint
         from astrostab.train.teacher import STUDENT_FILE
 
-        if (p / STUDENT_FILE).is_file():  # the distilled student is the run's policy
-            return p / STUDENT_FILE
-        found, _ = latest_checkpoint(p)
+        student = p / STUDENT_FILE
+        if not (p / "model_latest.pt").is_file() and not checkpoints_in(p):
+            if student.is_file():  # `astrostab distill`'s directory: the student alone
+                return student
+            raise FileNotFoundError(f"--checkpoint {p}: a directory without checkpoints (model_*.pt)")
+        found, payload = latest_checkpoint(p)
+        if student.is_file() and load_checkpoint(student, POLICY_KEYS)["iter"] >= payload["iter"]:
+            return student  # the distilled student of the run's last PPO iteration is the run's policy
         return found
     if not p.is_file():
         raise FileNotFoundError(f"--checkpoint {p} does not exist (neither a checkpoint file nor a run directory)")
@@ -170,7 +172,12 @@ def _cmd_distill(args: argparse.Namespace) -> int:
     from astrostab.eval.policy import load_policy
     from astrostab.train.teacher import TABLE_FILE, run_stage
 
-    checkpoint = _checkpoint(args.checkpoint) if args.checkpoint else _shipped(args.task)
+    if args.checkpoint and Path(args.checkpoint).is_dir():  # a run: start from its PPO actor, not its student
+        from astrostab.train.checkpoint import latest_checkpoint
+
+        checkpoint, _ = latest_checkpoint(_checkpoint(args.checkpoint).parent)
+    else:
+        checkpoint = _checkpoint(args.checkpoint) if args.checkpoint else _shipped(args.task)
     _, cfg, payload = load_policy(checkpoint)
     cfg = apply_overrides(cfg, list(args.set))
     run_dir = Path(args.run_dir)

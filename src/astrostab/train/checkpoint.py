@@ -105,7 +105,8 @@ def remove_stale_temps(run_dir: str | Path) -> list[Path]:
     """Delete the temp files of saves that a killed process never finished (`.model_*.pt.*.tmp`).
 
     Only for a run directory no live process is saving into (train() calls it at start-up)."""
-    stale = [p for p in Path(run_dir).glob(".model_*.pt.*.tmp") if p.is_file()]
+    globs = (".model_*.pt.*.tmp", ".teacher_table.npz.*.tmp")  # checkpoints; the teacher's table
+    stale = [p for g in globs for p in Path(run_dir).glob(g) if p.is_file()]
     for p in stale:
         p.unlink(missing_ok=True)
     return stale

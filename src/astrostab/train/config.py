@@ -184,6 +184,11 @@ class TrainCfg:
 
         if self.task not in TASKS:
             raise ConfigError(f"config key 'task' = {self.task!r}; allowed values {sorted(TASKS)}")
+        if self.teacher.enabled and TASKS[self.task].target.mode != "start":
+            raise ConfigError(
+                f"config key 'teacher.enabled' is true, but task {self.task!r} has a fixed target: the teacher's "
+                "table reads the start attitude from the target (task stabilize)"
+            )
         if self.runner.device != "cpu" and self.env.sim.backend == "rollout":
             raise ConfigError(
                 f"config key 'runner.device' = {self.runner.device!r} needs 'env.sim.backend' = 'warp' "

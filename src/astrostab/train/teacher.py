@@ -10,9 +10,11 @@ angles and q_diff) on the teacher's action in the states the student itself visi
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import time
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -22,6 +24,7 @@ from rsl_rl.models import MLPModel
 
 from astrostab.env import StabilizeEnv
 from astrostab.env.terminations import REASONS
+from astrostab.robot import NUM_JOINTS
 from astrostab.train.config import TeacherCfg, TrainCfg
 
 SUCCESS = REASONS.index("success")
@@ -35,6 +38,7 @@ def bins_per_axis(tc: TeacherCfg, max_deg: float) -> int:
 
 def attitude_bin(quat_wxyz: torch.Tensor, bin_deg: float, max_deg: float, nb: int) -> torch.Tensor:
     """Bin axis * nb + angle bin of each one-axis start rotation (the largest of x, y, z names the axis)."""
+    quat_wxyz = quat_wxyz * torch.where(quat_wxyz[:, :1] < 0, -1.0, 1.0)  # q and -q are the same attitude
     xyz = quat_wxyz[:, 1:]
     axis = xyz.abs().argmax(dim=1)
     angle = 2.0 * torch.rad2deg(torch.atan2(xyz.gather(1, axis[:, None])[:, 0], quat_wxyz[:, 0]))
@@ -96,33 +100,53 @@ def _hold(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Te
     return first_episodes(env, actions)
 
 
+def load_table(path: Path) -> tuple[torch.Tensor, list[int], float, float]:
+    """(offsets, bins done, bin_deg, max_deg) of a teacher_table.npz; a one-line ValueError for anything else."""
+    try:
+        with np.load(path) as saved:
+            offsets, done = saved["offsets"], [int(b) for b in saved["done"]]
+            bin_deg, max_deg = float(saved["bin_deg"]), float(saved["max_deg"])
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+        raise ValueError(f"teacher table {path}: not a teacher_table.npz ({type(e).__name__}: {e})") from None
+    return torch.from_numpy(offsets).float(), done, bin_deg, max_deg
+
+
 def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None] = print) -> TiltTable:
-    """CEM per attitude bin, each bin's result saved to `path` as it finishes (a rerun continues from it)."""
+    """CEM per attitude bin, each bin's result saved to `path` as it finishes (a rerun continues from it and
+    gives the table an uninterrupted run would: every bin draws from its own generator)."""
     tc = cfg.teacher
+    max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))  # the final level's range (Table 5)
+    nb = bins_per_axis(tc, max_deg)
+    todo = [a * nb + i for a in tc.axes for i in range(nb)]
+    offsets, done = torch.zeros(3 * nb, NUM_JOINTS), []
+    if path.is_file():
+        saved, saved_done, bin_deg, saved_max = load_table(path)
+        if saved.shape != offsets.shape or bin_deg != tc.bin_deg or saved_max != max_deg:
+            raise ValueError(f"teacher table {path}: bins of {bin_deg} deg over +-{saved_max} deg, the config "
+                             f"asks for {tc.bin_deg} deg over +-{max_deg} deg (teacher.bin_deg)")
+        offsets, done = saved, saved_done
+    if all(b in done for b in todo):
+        return TiltTable(offsets, tc.bin_deg, max_deg)
     env = StabilizeEnv(cfg.env, num_envs=tc.population * tc.starts_per_candidate, seed=seed, task=cfg.task)
     env.curriculum.pin("final")
-    max_deg = float(max(env.curriculum.params.euler_range_deg))
-    nb = bins_per_axis(tc, max_deg)
-    offsets, done = torch.zeros(3 * nb, env.num_actions), []
-    if path.is_file():
-        saved = np.load(path)
-        if saved["offsets"].shape == tuple(offsets.shape) and float(saved["bin_deg"]) == tc.bin_deg:
-            offsets, done = torch.from_numpy(saved["offsets"]), [int(b) for b in saved["done"]]
     pool_q, pool_v = _draw_pool(env, tc.pool)
     pool_bin = attitude_bin(pool_q[:, 3:7].float(), tc.bin_deg, max_deg, nb)
-    gen = torch.Generator().manual_seed(seed)
     pop, per, k = tc.population, tc.starts_per_candidate, env.num_envs
     t0 = time.time()
-    for b in [a * nb + i for a in tc.axes for i in range(nb)]:
+    for b in todo:
         if b in done:
             continue
+        gen = torch.Generator().manual_seed(seed * 1009 + b)
         idx = (pool_bin == b).nonzero().squeeze(-1)
+        idx = idx[torch.randperm(len(idx), generator=gen)]
+        m = min(tc.validation_starts, k // 2, len(idx) // 2)
+        held_out, idx = idx[:m], idx[m:]  # validation starts the search never sees
         if len(idx) == 0:
             done.append(b)
             continue
         mean, std = torch.zeros(env.num_actions), torch.full((env.num_actions,), tc.init_std)
         for _ in range(tc.rounds):
-            cand = mean + std * torch.randn(pop, env.num_actions, generator=gen)
+            cand = (mean + std * torch.randn(pop, env.num_actions, generator=gen)).clamp(-1.0, 1.0)
             cand[0] = mean
             starts = idx[torch.randint(len(idx), (per,), generator=gen)]
             _, fit = _hold(env, pool_q[starts].repeat(pop, 1), pool_v[starts].repeat(pop, 1),
@@ -131,10 +155,8 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
             spread = elite.std(0) if len(elite) > 1 else torch.zeros_like(mean)
             mean, std = elite.mean(0), spread.clamp_min(tc.min_std)
         kept, note = mean, ""
-        if tc.validation_starts:  # the offset must beat the brace on new starts of the bin, else the brace
-            m = min(tc.validation_starts, k // 2)
-            starts = idx[torch.randint(len(idx), (m,), generator=gen)]
-            q, v = pool_q[starts].repeat(2, 1), pool_v[starts].repeat(2, 1)
+        if m:  # the offset must beat the brace on the held-out starts of the bin, else the brace
+            q, v = pool_q[held_out].repeat(2, 1), pool_v[held_out].repeat(2, 1)
             acts = torch.cat([mean.expand(m, -1), torch.zeros(m, env.num_actions)])
             pad = k - 2 * m
             won, _ = _hold(env, torch.cat([q, q[:1].expand(pad, -1)]), torch.cat([v, v[:1].expand(pad, -1)]),
@@ -142,7 +164,7 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
             table_wins, brace_wins = int(won[:m].sum()), int(won[m : 2 * m].sum())
             if table_wins <= brace_wins:
                 kept = torch.zeros_like(mean)
-            note = f"; validation {table_wins}/{m} vs brace {brace_wins}/{m}"
+            note = f"; held-out starts: offset {table_wins}/{m}, brace {brace_wins}/{m}"
         offsets[b] = kept
         done.append(b)
         _save_table(path, offsets, done, tc.bin_deg, max_deg)
@@ -152,24 +174,30 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
 
 
 def _save_table(path: Path, offsets: torch.Tensor, done: list[int], bin_deg: float, max_deg: float) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, offsets=offsets.numpy(), done=np.array(sorted(done)), bin_deg=bin_deg, max_deg=max_deg)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        np.savez(f, offsets=offsets.numpy(), done=np.array(sorted(done)), bin_deg=bin_deg, max_deg=max_deg)
+        f.flush()
+        os.fsync(f.fileno())
     os.replace(tmp, path)
 
 
 @torch.no_grad()
-def _collect(env: StabilizeEnv, actor: MLPModel, teacher: TiltTable, tc: TeacherCfg, use_teacher: bool):
+def _collect(env: StabilizeEnv, actor: MLPModel, teacher: TiltTable, tc: TeacherCfg, use_teacher: bool,
+             xs: torch.Tensor, ys: torch.Tensor) -> tuple[int, int]:
+    """One rollout of the teacher or the student; every `sample_every`-th step's (actor obs, label) into xs, ys."""
     obs = env.get_observations()
-    xs, ys, wins, ends = [], [], 0, 0
+    n, row, wins, ends = env.num_envs, 0, 0, 0
     for t in range(tc.dagger_steps):
-        label = teacher(env.state.target_quat)
-        if t % tc.sample_every == 0:
-            xs.append(obs["actor"])
-            ys.append(label)
+        keep = t % tc.sample_every == 0
+        label = teacher(env.state.target_quat) if keep or use_teacher else None
+        if keep:
+            xs[row : row + n], ys[row : row + n] = obs["actor"], label
+            row += n
         obs, _, dones, _ = env.step(label if use_teacher else actor(obs))
         ends += int(dones.sum())
         wins += int((dones & (env.reason == SUCCESS)).sum())
-    return torch.cat(xs), torch.cat(ys), wins, ends
+    return wins, ends
 
 
 def distill(cfg: TrainCfg, actor: MLPModel, teacher: TiltTable, seed: int,
@@ -182,19 +210,21 @@ def distill(cfg: TrainCfg, actor: MLPModel, teacher: TiltTable, seed: int,
     env.reset()
     opt = torch.optim.Adam(actor.mlp.parameters(), lr=tc.learning_rate)
     gen = torch.Generator().manual_seed(seed)
-    xs, ys = [], []
-    for r in range(tc.dagger_rounds + 1):
+    per_round = tc.dagger_envs * math.ceil(tc.dagger_steps / tc.sample_every)
+    rounds = tc.dagger_rounds + 1
+    xs = torch.empty(rounds * per_round, env.get_observations()["actor"].shape[1])
+    ys = torch.empty(rounds * per_round, env.num_actions)
+    for r in range(rounds):
         actor.eval()
-        x, y, wins, ends = _collect(env, actor, teacher, tc, use_teacher=r == 0)
+        sl = slice(r * per_round, (r + 1) * per_round)
+        wins, ends = _collect(env, actor, teacher, tc, r == 0, xs[sl], ys[sl])
         log(f"teacher: DAgger round {r}, {'teacher' if r == 0 else 'student'} won {wins}/{ends} episodes")
-        xs.append(x)
-        ys.append(y)
-        data_x, data_y = torch.cat(xs), torch.cat(ys)
+        n = (r + 1) * per_round
         actor.train()
         for _ in range(tc.epochs):
-            for idx in torch.randperm(len(data_x), generator=gen).split(tc.batch_size):
-                pred = actor.mlp(actor.obs_normalizer(data_x[idx]))
-                loss = torch.nn.functional.mse_loss(pred, data_y[idx])
+            for idx in torch.randperm(n, generator=gen).split(tc.batch_size):
+                pred = actor.mlp(actor.obs_normalizer(xs[idx]))
+                loss = torch.nn.functional.mse_loss(pred, ys[idx])
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
@@ -208,12 +238,18 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
     the payload with the student's weights and the teacher's table."""
     from astrostab.config import to_dict
     from astrostab.eval.policy import build_actor
+    from astrostab.tasks import get_task
     from astrostab.train.checkpoint import save_checkpoint
 
+    if get_task(cfg.task).target.mode != "start":
+        raise ValueError(f"teacher stage: task {cfg.task!r} has a fixed target; the tilt table reads the start "
+                         "attitude from the target, so it needs a task whose target is the start (stabilize)")
+    cfg = copy.deepcopy(cfg)  # the teacher's batched rollouts run on native MuJoCo threads, whatever PPO ran on
+    cfg.env.sim.backend, cfg.runner.device = "rollout", "cpu"
     seed = cfg.runner.seed
     table = search_table(cfg, run_dir / TABLE_FILE, seed + 1, log)
     actor = build_actor(cfg)
-    actor.load_state_dict(payload["actor_state_dict"])
+    actor.load_state_dict({k: v.cpu() for k, v in payload["actor_state_dict"].items()})
     distill(cfg, actor, table, seed + 2, log)
     out = run_dir / STUDENT_FILE
     student = {"actor_state_dict": actor.state_dict(), "teacher_table": table.offsets, "config": to_dict(cfg)}
