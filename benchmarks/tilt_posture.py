@@ -29,6 +29,7 @@ from ceiling import CHECKPOINT, rollout, search_env
 from astrostab.config import apply_overrides
 from astrostab.env import StabilizeEnv
 from astrostab.eval.policy import load_policy
+from astrostab.train.teacher import TiltTable
 
 EDGES = np.arange(-25.0, 25.1, 5.0)  # 10 bins per axis
 LIBRARIES = ("benchmarks/results/ceiling_library.npz", "benchmarks/results/ceiling_library_s12.npz")
@@ -48,14 +49,15 @@ def tilt_bin(qpos: np.ndarray) -> np.ndarray:
 
 
 def offsets_for(quat_wxyz: torch.Tensor, table: torch.Tensor, interp: bool = False) -> torch.Tensor:
-    """The table's offset for each start attitude: its bin's, or interpolated between the bin centres of its axis."""
+    """The table's offset for each start attitude: its bin's (the package's teacher), or interpolated between the
+    bin centres of its axis."""
+    nb, width = len(EDGES) - 1, float(EDGES[1] - EDGES[0])
+    if not interp:
+        return TiltTable(table, width, -float(EDGES[0]))(quat_wxyz)
     xyz = quat_wxyz[:, 1:]
     ax = xyz.abs().argmax(1)
     ang = 2 * torch.rad2deg(torch.atan2(xyz.gather(1, ax[:, None])[:, 0], quat_wxyz[:, 0]))
-    nb, width = len(EDGES) - 1, float(EDGES[1] - EDGES[0])
     u = (ang - float(EDGES[0])) / width  # bin coordinate: bin i spans [i, i + 1)
-    if not interp:
-        return table[ax * nb + u.floor().long().clamp(0, nb - 1)]
     c = (u - 0.5).clamp(0, nb - 1)  # between centres i and i + 1
     lo = c.floor().long().clamp(0, nb - 2)
     w = (c - lo)[:, None].to(table.dtype)

@@ -16,18 +16,15 @@ def _checkpoint(path: str) -> Path:
     """A checkpoint file, or a run directory's newest valid checkpoint."""
     p = Path(path)
     if p.is_dir():
-        from astrostab.train.checkpoint import POLICY_KEYS, checkpoints_in, latest_checkpoint, load_checkpoint
-        from astrostab.train.teacher import STUDENT_FILE
+        from astrostab.train.checkpoint import checkpoints_in, latest_checkpoint
+        from astrostab.train.teacher import STUDENT_FILE, current_student
 
-        student = p / STUDENT_FILE
         if not (p / "model_latest.pt").is_file() and not checkpoints_in(p):
-            if student.is_file():  # `astrostab distill`'s directory: the student alone
-                return student
+            if (p / STUDENT_FILE).is_file():  # `astrostab distill`'s directory: the student alone
+                return p / STUDENT_FILE
             raise FileNotFoundError(f"--checkpoint {p}: a directory without checkpoints (model_*.pt)")
         found, payload = latest_checkpoint(p)
-        if student.is_file() and load_checkpoint(student, POLICY_KEYS)["iter"] >= payload["iter"]:
-            return student  # the distilled student of the run's last PPO iteration is the run's policy
-        return found
+        return current_student(p, payload["iter"]) or found  # a student of the last PPO iteration is the policy
     if not p.is_file():
         raise FileNotFoundError(f"--checkpoint {p} does not exist (neither a checkpoint file nor a run directory)")
     return p
@@ -175,11 +172,11 @@ def _cmd_distill(args: argparse.Namespace) -> int:
     if args.checkpoint and Path(args.checkpoint).is_dir():  # a run: start from its PPO actor, not its student
         from astrostab.train.checkpoint import latest_checkpoint
 
-        checkpoint, _ = latest_checkpoint(_checkpoint(args.checkpoint).parent)
+        checkpoint, _ = latest_checkpoint(args.checkpoint)
     else:
         checkpoint = _checkpoint(args.checkpoint) if args.checkpoint else _shipped(args.task)
     _, cfg, payload = load_policy(checkpoint)
-    cfg = apply_overrides(cfg, list(args.set))
+    cfg = apply_overrides(cfg, ["teacher.enabled=true", *args.set])  # the config check refuses a fixed target
     run_dir = Path(args.run_dir)
     table = Path(args.table) if args.table else None
     if table is not None and not table.is_file():

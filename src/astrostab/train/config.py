@@ -144,7 +144,7 @@ class TeacherCfg:
     min_std: float = bounded(0.02, 0.0, 10.0)
     """Floor of the CEM std."""
     validation_starts: int = bounded(64, 0, 100_000)
-    """New starts on which a bin's offset must beat the brace to be kept (0: keep it unchecked)."""
+    """Starts of a bin held out from its search, on which its offset must beat the brace to be kept (0: no check)."""
     dagger_rounds: int = bounded(8, 0, 1000)
     """Student rollouts after the teacher's (round 0); each is labelled by the teacher and added."""
     dagger_envs: int = bounded(128, 1, 1_000_000)

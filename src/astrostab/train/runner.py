@@ -332,10 +332,9 @@ def train(
     set_action_std(runner, runner.current_learning_iteration)
     remaining = cfg.runner.max_iterations - runner.current_learning_iteration
     if remaining > 0:
-        if rank == 0:  # PPO moves on: a student of an earlier iteration is not this run's policy any more
-            (run_dir / teacher.STUDENT_FILE).unlink(missing_ok=True)
         runner.learn(remaining)
-    if cfg.teacher.enabled and rank == 0 and not (run_dir / teacher.STUDENT_FILE).is_file():
-        _, payload = latest_checkpoint(run_dir)  # PPO's last iteration
-        teacher.run_stage(cfg, run_dir, payload, log=lambda m: print(m, flush=True))
+    if cfg.teacher.enabled and rank == 0:
+        _, payload = latest_checkpoint(run_dir)  # PPO's last iteration: distil it unless that is done
+        if teacher.current_student(run_dir, payload["iter"]) is None:
+            teacher.run_stage(cfg, run_dir, payload, log=lambda m: print(m, flush=True))
     return runner

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import copy
 import math
-import os
 import time
 import zipfile
 from collections.abc import Callable
@@ -25,11 +24,18 @@ from rsl_rl.models import MLPModel
 from astrostab.env import StabilizeEnv
 from astrostab.env.terminations import REASONS
 from astrostab.robot import NUM_JOINTS
+from astrostab.train.checkpoint import atomic_write, load_checkpoint, save_checkpoint
 from astrostab.train.config import TeacherCfg, TrainCfg
 
 SUCCESS = REASONS.index("success")
 TABLE_FILE = "teacher_table.npz"
 STUDENT_FILE = "model_student.pt"
+
+
+def current_student(run_dir: Path, ppo_iter: int) -> Path | None:
+    """The run's student if it was distilled from PPO's iteration `ppo_iter` or later, else None (PPO moved on)."""
+    path = Path(run_dir) / STUDENT_FILE
+    return path if path.is_file() and load_checkpoint(path, ("iter",))["iter"] >= ppo_iter else None
 
 
 def bins_per_axis(tc: TeacherCfg, max_deg: float) -> int:
@@ -174,12 +180,8 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
 
 
 def _save_table(path: Path, offsets: torch.Tensor, done: list[int], bin_deg: float, max_deg: float) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        np.savez(f, offsets=offsets.numpy(), done=np.array(sorted(done)), bin_deg=bin_deg, max_deg=max_deg)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    atomic_write(path, lambda f: np.savez(f, offsets=offsets.numpy(), done=np.array(sorted(done)), bin_deg=bin_deg,
+                                          max_deg=max_deg))
 
 
 @torch.no_grad()
@@ -238,12 +240,8 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
     the payload with the student's weights and the teacher's table."""
     from astrostab.config import to_dict
     from astrostab.eval.policy import build_actor
-    from astrostab.tasks import get_task
-    from astrostab.train.checkpoint import save_checkpoint
 
-    if get_task(cfg.task).target.mode != "start":
-        raise ValueError(f"teacher stage: task {cfg.task!r} has a fixed target; the tilt table reads the start "
-                         "attitude from the target, so it needs a task whose target is the start (stabilize)")
+    trained = to_dict(cfg)  # what the student's file records; TrainCfg.check refuses a fixed-target task
     cfg = copy.deepcopy(cfg)  # the teacher's batched rollouts run on native MuJoCo threads, whatever PPO ran on
     cfg.env.sim.backend, cfg.runner.device = "rollout", "cpu"
     seed = cfg.runner.seed
@@ -252,7 +250,7 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
     actor.load_state_dict({k: v.cpu() for k, v in payload["actor_state_dict"].items()})
     distill(cfg, actor, table, seed + 2, log)
     out = run_dir / STUDENT_FILE
-    student = {"actor_state_dict": actor.state_dict(), "teacher_table": table.offsets, "config": to_dict(cfg)}
+    student = {"actor_state_dict": actor.state_dict(), "teacher_table": table.offsets, "config": trained}
     save_checkpoint({**payload, **student}, out)
     log(f"teacher: wrote {out}")
     return out
