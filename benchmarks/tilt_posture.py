@@ -11,6 +11,7 @@ Then it holds the resulting table (bin -> offset) on `--eval` new starts of anot
 
     python benchmarks/tilt_posture.py --axes 0 --out benchmarks/results/tilt_roll.npz
     python benchmarks/tilt_posture.py --evaluate benchmarks/results/tilt_roll.npz benchmarks/results/tilt_pitch.npz
+    python benchmarks/tilt_posture.py --mirror-check benchmarks/results/teacher_table_c4.npz --seed 33 --per 64
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ from ceiling import CHECKPOINT, rollout, search_env
 from astrostab.config import apply_overrides
 from astrostab.env import StabilizeEnv
 from astrostab.eval.policy import load_policy
-from astrostab.train.teacher import TiltTable
+from astrostab.robot import MIRROR_PERM, MIRROR_SIGN
+from astrostab.train.teacher import TiltTable, mirror_partner
 
 EDGES = np.arange(-25.0, 25.1, 5.0)  # 10 bins per axis
 LIBRARIES = ("benchmarks/results/ceiling_library.npz", "benchmarks/results/ceiling_library_s12.npz")
@@ -62,6 +64,11 @@ def offsets_for(quat_wxyz: torch.Tensor, table: torch.Tensor, interp: bool = Fal
     lo = c.floor().long().clamp(0, nb - 2)
     w = (c - lo)[:, None].to(table.dtype)
     return (1 - w) * table[ax * nb + lo] + w * table[ax * nb + lo + 1]
+
+
+def mirror(offsets: torch.Tensor) -> torch.Tensor:
+    """The left-right mirror image of brace offsets (action space)."""
+    return offsets[..., list(MIRROR_PERM)] * torch.tensor(MIRROR_SIGN)
 
 
 def draw(cfg, n: int, seed: int, level: int) -> tuple[np.ndarray, np.ndarray]:
@@ -137,12 +144,39 @@ def search(cfg, args) -> None:
     env.close()
 
 
+def mirror_check(cfg, args) -> None:
+    """Hold each roll and yaw bin's own offset and its partner bin's mirrored offset on new starts of the bin; write
+    the table that keeps, per bin, whichever won more of them."""
+    d = np.load(args.mirror_check)
+    table = torch.from_numpy(d["table"] if "table" in d else d["offsets"]).float()
+    done = {int(b) for b in d["done"]}
+    pool_q, pool_v = draw(cfg, args.pool, args.seed, args.level)
+    bins = tilt_bin(pool_q)
+    per = args.per
+    env = search_env(cfg, 2 * per, args.level)
+    out, t0 = table.clone(), time.time()
+    for b in sorted(done):
+        p = mirror_partner(b, len(EDGES) - 1)
+        if p is None or p not in done:
+            continue
+        idx = np.flatnonzero(bins == b)[:per]
+        q, v = np.tile(pool_q[idx], (2, 1)), np.tile(pool_v[idx], (2, 1))
+        cand = torch.stack([table[b], mirror(table[p])]).repeat_interleave(len(idx), 0)
+        w = hold(env, q, v, cand)["win"].view(2, len(idx)).float().mean(1)
+        if w[1] > w[0]:
+            out[b] = cand[-1]
+        print(f"  bin {b} ({len(idx)} starts): own {w[0]:.3f}, mirror of bin {p} {w[1]:.3f}; "
+              f"{time.time() - t0:.0f} s", flush=True)
+    env.close()
+    np.savez_compressed(Path(args.out), table=out.numpy(), done=np.array(sorted(done)), edges=EDGES)
+
+
 def evaluate(cfg, args) -> None:
     table, done = np.zeros((30, 26), np.float32), set()
     for p in args.evaluate:
         d = np.load(p)
         for b in d["done"]:
-            table[b] = d["table"][b]
+            table[b] = (d["table"] if "table" in d else d["offsets"])[b]
             done.add(int(b))
     q, v = draw(cfg, args.eval, args.eval_seed, args.level)
     b = tilt_bin(q)
@@ -191,13 +225,14 @@ def main() -> None:
     ap.add_argument("--min-std", type=float, default=0.02)
     ap.add_argument("--out", default="benchmarks/results/tilt_posture.npz")
     ap.add_argument("--evaluate", nargs="+", metavar="NPZ")
+    ap.add_argument("--mirror-check", metavar="NPZ", help="own offset against the mirrored partner bin's, per bin")
     ap.add_argument("--eval", type=int, default=512)
     ap.add_argument("--eval-seed", type=int, default=31)
     args = ap.parse_args()
     torch.set_num_threads(1)
     _, cfg, _ = load_policy(args.checkpoint)
     cfg = apply_overrides(cfg, ["env.sim.num_threads=1", "env.compile_mdp=false", "task=stabilize"])
-    (evaluate if args.evaluate else search)(cfg, args)
+    (evaluate if args.evaluate else mirror_check if args.mirror_check else search)(cfg, args)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from astrostab.cli import main
 from astrostab.config import ConfigError, apply_overrides
 from astrostab.env import StabilizeEnv
 from astrostab.eval.policy import build_actor, load_policy
+from astrostab.robot import MIRROR_PERM, MIRROR_SIGN
 from astrostab.train import teacher
 from astrostab.train.config import cpu
 
@@ -131,17 +132,21 @@ def test_train_runs_the_teacher_stage_after_ppo(tmp_path):
     assert moved, "DAgger changed the actor's weights"
 
 
-def _synthetic_search(monkeypatch, tmp_path, stop_after: int | None = None):
+def _synthetic_search(monkeypatch, tmp_path, stop_after: int | None = None, mirror_target: bool = False,
+                      rounds: int = 40):
     """search_table on a made-up pool (20 starts rolled -10 deg, 20 rolled +10 deg) and a made-up rollout whose
-    fitness is -|a - target of the start's bin|^2: CEM must find bin 0's target, and bin 1's target is the brace."""
+    fitness is -|a - target of the start's bin|^2: CEM must find bin 0's target; bin 1's target is the brace, or
+    with mirror_target the mirror image of bin 0's."""
     cfg = apply_overrides(cpu(), ["teacher.axes=0,", "teacher.bin_deg=25", "teacher.population=32",
-                                  "teacher.starts_per_candidate=1", "teacher.rounds=40", "teacher.elite=6",
+                                  "teacher.starts_per_candidate=1", f"teacher.rounds={rounds}", "teacher.elite=6",
                                   "teacher.init_std=0.3", "teacher.validation_starts=4"])
     quats = torch.stack([_quat(0, -10.0)] * 20 + [_quat(0, 10.0)] * 20).double()
     pool_q = torch.zeros(40, 33, dtype=torch.float64)
     pool_q[:, 3:7] = quats
     target = torch.zeros(6, 26)
     target[0] = 0.3  # every joint: the brace is far from it
+    if mirror_target:
+        target[1] = target[0][list(MIRROR_PERM)] * torch.tensor(MIRROR_SIGN)
 
     def hold(env, q, v, actions):
         assert q.shape[0] == env.num_envs == 32, "every batch fills the search env (padded validation included)"
@@ -166,7 +171,8 @@ def test_search_table_finds_each_bins_offset_keeps_the_brace_where_it_is_as_good
         monkeypatch, tmp_path):
     cfg, path, log, seen = _synthetic_search(monkeypatch, tmp_path)
     table = teacher.search_table(cfg, path, seed=3, log=log).offsets
-    assert len(seen) == 2 and "held-out starts: offset 4/4, brace 0/4" in seen[0]
+    assert len(seen) == 4 and "held-out starts: offset 4/4, brace 0/4" in seen[0]
+    assert "own offset 4/4, mirror of bin 1 0/4" in seen[2] and "(kept)" not in seen[2] + seen[3], seen
     assert float((table[0] - 0.3).abs().max()) < 0.15, table[0]
     assert torch.equal(table[1], torch.zeros(26)), "bin 1's brace ties the offset on held-out starts: the brace"
     assert torch.equal(table[2:], torch.zeros(4, 26)), "axes not searched keep the brace"
@@ -179,6 +185,48 @@ def test_search_table_finds_each_bins_offset_keeps_the_brace_where_it_is_as_good
     assert teacher.load_table(path2)[1] == [0], "the first bin was saved before the kill"
     resumed = teacher.search_table(cfg, path2, seed=3, log=lambda m: None).offsets
     assert torch.equal(resumed, table), "a resumed search gives the uninterrupted table"
+    assert teacher.load_table(path2)[4], "the mirror pass is recorded"
+
+
+def test_the_mirror_pass_gives_a_bin_its_partners_mirrored_offset_where_that_wins_more(monkeypatch, tmp_path):
+    """Bin 1's own search is too short to leave the brace; the mirror of bin 0's offset wins bin 1's starts."""
+    cfg, path, log, seen = _synthetic_search(monkeypatch, tmp_path, mirror_target=True, rounds=40)
+    monkeypatch.setattr(teacher, "_wins", _wins_unless_bin_1_searched(teacher._wins))
+    table = teacher.search_table(cfg, path, seed=3, log=log).offsets
+    want = table[0][list(MIRROR_PERM)] * torch.tensor(MIRROR_SIGN)
+    assert "(kept)" in seen[3] and torch.equal(table[1], want), seen
+    assert float((table[1] - want).abs().max()) == 0.0 and not torch.equal(table[1], torch.zeros(26))
+    seen.clear()
+    assert torch.equal(teacher.search_table(cfg, path, seed=3, log=log).offsets, table) and not seen, \
+        "a finished, mirrored table is not searched or mirrored again"
+
+
+def _wins_unless_bin_1_searched(wins):
+    """Make bin 1's validation refuse its own CEM result (the brace is kept), as a bad search would."""
+    calls = []
+
+    def patched(env, q, v, actions):
+        won = wins(env, q, v, actions)
+        calls.append(1)
+        if len(calls) == 2:  # bin 1's validation: its offset loses
+            won[: len(won) // 2] = False
+        return won
+
+    return patched
+
+
+def test_mirror_is_an_involution_that_maps_the_joint_ranges_and_the_brace_onto_themselves():
+    from astrostab.robot import load_model, posture_targets, resolve_index
+
+    idx = resolve_index(load_model())
+    perm, sign = list(MIRROR_PERM), torch.tensor(MIRROR_SIGN, dtype=torch.float64)
+    x = torch.randn(26, dtype=torch.float64)
+    assert torch.equal((x[perm] * sign)[perm] * sign, x)
+    lo, hi = torch.from_numpy(idx.joint_lower), torch.from_numpy(idx.joint_upper)
+    assert torch.allclose(torch.where(sign > 0, lo[perm], -hi[perm]), lo)
+    brace = torch.from_numpy(posture_targets(idx, "brace"))
+    assert torch.allclose(brace[perm] * sign, brace)
+    assert [teacher.mirror_partner(b, 10) for b in (0, 4, 9, 10, 19, 20, 29)] == [9, 5, 0, None, None, 29, 20]
 
 
 def test_a_table_file_that_is_not_one_is_a_one_line_error(tmp_path):

@@ -54,6 +54,13 @@ POSTURES: dict[str, dict[str, float]] = {
 floor and ceiling: a straight leg reaches 0.92 m below the torso origin (floor 0.9 m below the capsule
 centre), the arms 0.65 m above shoulders 0.41 m up (ceiling at 0.9 m)."""
 
+MIRROR_PERM = tuple(
+    JOINT_NAMES.index(n.replace("left", "@").replace("right", "left").replace("@", "right")) for n in JOINT_NAMES
+)
+MIRROR_SIGN = tuple(-1.0 if n.endswith(("_roll", "_yaw")) else 1.0 for n in JOINT_NAMES)
+"""The left-right mirror of a joint-space vector x is x[..., MIRROR_PERM] * MIRROR_SIGN: sides swapped, roll and
+yaw joints negated. Exact for offsets of the brace (action space): the joint ranges and the brace are mirror images."""
+
 LIMBS = ("left_hand", "right_hand", "left_foot", "right_foot")
 """The four contact limbs of Table 1 ("limb contact detection") and Table 2 ("limb large contact")."""
 

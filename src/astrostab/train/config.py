@@ -145,6 +145,9 @@ class TeacherCfg:
     """Floor of the CEM std."""
     validation_starts: int = bounded(64, 0, 100_000)
     """Starts of a bin held out from its search, on which its offset must beat the brace to be kept (0: no check)."""
+    mirror: bool = False
+    """After the search, a roll or yaw bin keeps the mirror image of its partner bin's offset (the angle negated)
+    where that wins more of its held-out starts: a second, free candidate from a mirror-symmetric robot."""
     dagger_rounds: int = bounded(8, 0, 1000)
     """Student rollouts after the teacher's (round 0); each is labelled by the teacher and added."""
     dagger_envs: int = bounded(128, 1, 1_000_000)
@@ -222,7 +225,7 @@ def cpu(task: str = "stabilize") -> TrainCfg:
     p.init_std, p.final_std, p.std_anneal_iterations = 0.3, 0.2, 200
     p.std_lin_vel_ratio, p.std_cap_scales_lr = 5.0, True
     p.actor_output_gain = 0.0
-    cfg.teacher.enabled = task == "stabilize"  # its table reads the start attitude, which is the target there
+    cfg.teacher.enabled = cfg.teacher.mirror = task == "stabilize"  # the table reads the start attitude (target)
     return cfg
 
 
@@ -247,6 +250,7 @@ ADDED_KEYS = (
     "task",
     "runner.device",
     "teacher",
+    "teacher.mirror",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 

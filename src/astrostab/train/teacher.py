@@ -23,7 +23,7 @@ from rsl_rl.models import MLPModel
 
 from astrostab.env import StabilizeEnv
 from astrostab.env.terminations import REASONS
-from astrostab.robot import NUM_JOINTS
+from astrostab.robot import MIRROR_PERM, MIRROR_SIGN, NUM_JOINTS
 from astrostab.train.checkpoint import atomic_write, load_checkpoint, save_checkpoint
 from astrostab.train.config import TeacherCfg, TrainCfg
 
@@ -49,6 +49,12 @@ def attitude_bin(quat_wxyz: torch.Tensor, bin_deg: float, max_deg: float, nb: in
     axis = xyz.abs().argmax(dim=1)
     angle = 2.0 * torch.rad2deg(torch.atan2(xyz.gather(1, axis[:, None])[:, 0], quat_wxyz[:, 0]))
     return axis * nb + ((angle + max_deg) / bin_deg).floor().long().clamp(0, nb - 1)
+
+
+def mirror_partner(b: int, nb: int) -> int | None:
+    """The bin that the left-right mirror maps bin b onto: roll and yaw angles change sign; pitch bins have none."""
+    axis, i = divmod(b, nb)
+    return None if axis == 1 else axis * nb + nb - 1 - i
 
 
 class TiltTable:
@@ -106,47 +112,95 @@ def _hold(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Te
     return first_episodes(env, actions)
 
 
-def load_table(path: Path) -> tuple[torch.Tensor, list[int], float, float]:
-    """(offsets, bins done, bin_deg, max_deg) of a teacher_table.npz; a one-line ValueError for anything else."""
+def load_table(path: Path) -> tuple[torch.Tensor, list[int], float, float, bool]:
+    """(offsets, bins done, bin_deg, max_deg, mirror pass done) of a teacher_table.npz; a one-line ValueError for
+    anything else."""
     try:
         with np.load(path) as saved:
             offsets, done = saved["offsets"], [int(b) for b in saved["done"]]
             bin_deg, max_deg = float(saved["bin_deg"]), float(saved["max_deg"])
+            mirrored = bool(saved["mirrored"]) if "mirrored" in saved else False
     except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
         raise ValueError(f"teacher table {path}: not a teacher_table.npz ({type(e).__name__}: {e})") from None
-    return torch.from_numpy(offsets).float(), done, bin_deg, max_deg
+    return torch.from_numpy(offsets).float(), done, bin_deg, max_deg, mirrored
+
+
+def _split(pool_bin: torch.Tensor, b: int, seed: int, cap: int) -> tuple[torch.Generator, torch.Tensor, torch.Tensor]:
+    """Bin b's own generator, its held-out validation starts and its search starts (pool indices)."""
+    gen = torch.Generator().manual_seed(seed * 1009 + b)
+    idx = (pool_bin == b).nonzero().squeeze(-1)
+    idx = idx[torch.randperm(len(idx), generator=gen)]
+    m = min(cap, len(idx) // 2)
+    return gen, idx[:m], idx[m:]
+
+
+def _wins(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """Won first episodes of any number of (start, constant action) pairs, in batches that fill the env."""
+    k, out = env.num_envs, []
+    for s in range(0, len(q), k):
+        qq, vv, aa = q[s : s + k], v[s : s + k], actions[s : s + k]
+        pad = k - len(qq)
+        won, _ = _hold(env, torch.cat([qq, qq[:1].expand(pad, -1)]), torch.cat([vv, vv[:1].expand(pad, -1)]),
+                       torch.cat([aa, aa[:1].expand(pad, -1)]))
+        out.append(won[: len(qq)])
+    return torch.cat(out)
+
+
+def _mirror_pass(env: StabilizeEnv, offsets: torch.Tensor, pool: tuple[torch.Tensor, torch.Tensor],
+                 held: dict[int, torch.Tensor], nb: int, log: Callable[[str], None]) -> torch.Tensor:
+    """Each roll or yaw bin also tries the mirror image of its partner bin's offset on its own held-out starts and
+    keeps it if it wins more of them (a search is noisy; the robot and the capsule are mirror-symmetric)."""
+    out = offsets.clone()
+    perm, sign = list(MIRROR_PERM), torch.tensor(MIRROR_SIGN)
+    for b in sorted(held):
+        p = mirror_partner(b, nb)
+        if p is None or p <= b or p not in held:
+            continue
+        for x, y in ((b, p), (p, b)):
+            m = len(held[x])
+            if m == 0:
+                continue
+            cand = torch.stack([offsets[x], offsets[y][perm] * sign]).repeat_interleave(m, 0)
+            q, v = pool[0][held[x]].repeat(2, 1), pool[1][held[x]].repeat(2, 1)
+            own, mirrored = _wins(env, q, v, cand).view(2, m).sum(1).tolist()
+            if mirrored > own:
+                out[x] = cand[-1]
+            log(f"teacher: bin {x} held-out starts: own offset {own}/{m}, mirror of bin {y} {mirrored}/{m}"
+                + (" (kept)" if mirrored > own else ""))
+    return out
 
 
 def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None] = print) -> TiltTable:
-    """CEM per attitude bin, each bin's result saved to `path` as it finishes (a rerun continues from it and
-    gives the table an uninterrupted run would: every bin draws from its own generator)."""
+    """CEM per attitude bin, each bin's result saved to `path` as it finishes, then the mirror pass (a rerun
+    continues from the file and gives the table an uninterrupted run would: every bin draws from its own
+    generator)."""
     tc = cfg.teacher
     max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))  # the final level's range (Table 5)
     nb = bins_per_axis(tc, max_deg)
     todo = [a * nb + i for a in tc.axes for i in range(nb)]
-    offsets, done = torch.zeros(3 * nb, NUM_JOINTS), []
+    offsets, done, mirrored = torch.zeros(3 * nb, NUM_JOINTS), [], False
     if path.is_file():
-        saved, saved_done, bin_deg, saved_max = load_table(path)
+        saved, saved_done, bin_deg, saved_max, mirrored = load_table(path)
         if saved.shape != offsets.shape or bin_deg != tc.bin_deg or saved_max != max_deg:
             raise ValueError(f"teacher table {path}: bins of {bin_deg} deg over +-{saved_max} deg, the config "
                              f"asks for {tc.bin_deg} deg over +-{max_deg} deg (teacher.bin_deg)")
         offsets, done = saved, saved_done
-    if all(b in done for b in todo):
+    symmetric = abs(nb * tc.bin_deg - 2.0 * max_deg) < 1e-6  # bin i and bin nb - 1 - i are mirror images
+    mirror = tc.mirror and symmetric and not mirrored
+    if all(b in done for b in todo) and not mirror:
         return TiltTable(offsets, tc.bin_deg, max_deg)
     env = StabilizeEnv(cfg.env, num_envs=tc.population * tc.starts_per_candidate, seed=seed, task=cfg.task)
     env.curriculum.pin("final")
     pool_q, pool_v = _draw_pool(env, tc.pool)
     pool_bin = attitude_bin(pool_q[:, 3:7].float(), tc.bin_deg, max_deg, nb)
     pop, per, k = tc.population, tc.starts_per_candidate, env.num_envs
+    cap = min(tc.validation_starts, k // 2)
     t0 = time.time()
     for b in todo:
         if b in done:
             continue
-        gen = torch.Generator().manual_seed(seed * 1009 + b)
-        idx = (pool_bin == b).nonzero().squeeze(-1)
-        idx = idx[torch.randperm(len(idx), generator=gen)]
-        m = min(tc.validation_starts, k // 2, len(idx) // 2)
-        held_out, idx = idx[:m], idx[m:]  # validation starts the search never sees
+        gen, held_out, idx = _split(pool_bin, b, seed, cap)
+        m = len(held_out)
         if len(idx) == 0:
             done.append(b)
             continue
@@ -162,26 +216,28 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
             mean, std = elite.mean(0), spread.clamp_min(tc.min_std)
         kept, note = mean, ""
         if m:  # the offset must beat the brace on the held-out starts of the bin, else the brace
-            q, v = pool_q[held_out].repeat(2, 1), pool_v[held_out].repeat(2, 1)
             acts = torch.cat([mean.expand(m, -1), torch.zeros(m, env.num_actions)])
-            pad = k - 2 * m
-            won, _ = _hold(env, torch.cat([q, q[:1].expand(pad, -1)]), torch.cat([v, v[:1].expand(pad, -1)]),
-                           torch.cat([acts, acts[:1].expand(pad, -1)]))
-            table_wins, brace_wins = int(won[:m].sum()), int(won[m : 2 * m].sum())
+            won = _wins(env, pool_q[held_out].repeat(2, 1), pool_v[held_out].repeat(2, 1), acts)
+            table_wins, brace_wins = int(won[:m].sum()), int(won[m:].sum())
             if table_wins <= brace_wins:
                 kept = torch.zeros_like(mean)
             note = f"; held-out starts: offset {table_wins}/{m}, brace {brace_wins}/{m}"
         offsets[b] = kept
         done.append(b)
-        _save_table(path, offsets, done, tc.bin_deg, max_deg)
+        _save_table(path, offsets, done, tc.bin_deg, max_deg, False)
         log(f"teacher: bin {b} ({len(idx)} pool starts){note}; {time.time() - t0:.0f} s")
+    if mirror:
+        held = {b: _split(pool_bin, b, seed, cap)[1] for b in done}
+        offsets = _mirror_pass(env, offsets, (pool_q, pool_v), held, nb, log)
+        _save_table(path, offsets, done, tc.bin_deg, max_deg, True)
     env.close()
     return TiltTable(offsets, tc.bin_deg, max_deg)
 
 
-def _save_table(path: Path, offsets: torch.Tensor, done: list[int], bin_deg: float, max_deg: float) -> None:
+def _save_table(path: Path, offsets: torch.Tensor, done: list[int], bin_deg: float, max_deg: float,
+                mirrored: bool) -> None:
     atomic_write(path, lambda f: np.savez(f, offsets=offsets.numpy(), done=np.array(sorted(done)), bin_deg=bin_deg,
-                                          max_deg=max_deg))
+                                          max_deg=max_deg, mirrored=mirrored))
 
 
 @torch.no_grad()
