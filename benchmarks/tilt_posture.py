@@ -159,7 +159,8 @@ def mirror_check(cfg, args) -> None:
         p = mirror_partner(b, len(EDGES) - 1)
         if p is None or p not in done:
             continue
-        idx = np.flatnonzero(bins == b)[:per]
+        idx = np.flatnonzero(bins == b)
+        idx = idx[np.arange(per) % len(idx)]  # a bin with fewer starts repeats them (the env holds 2 x per)
         q, v = np.tile(pool_q[idx], (2, 1)), np.tile(pool_v[idx], (2, 1))
         cand = torch.stack([table[b], mirror(table[p])]).repeat_interleave(len(idx), 0)
         w = hold(env, q, v, cand)["win"].view(2, len(idx)).float().mean(1)

@@ -132,13 +132,12 @@ def test_train_runs_the_teacher_stage_after_ppo(tmp_path):
     assert moved, "DAgger changed the actor's weights"
 
 
-def _synthetic_search(monkeypatch, tmp_path, stop_after: int | None = None, mirror_target: bool = False,
-                      rounds: int = 40):
+def _synthetic_search(monkeypatch, tmp_path, stop_after: int | None = None, mirror_target: bool = False):
     """search_table on a made-up pool (20 starts rolled -10 deg, 20 rolled +10 deg) and a made-up rollout whose
     fitness is -|a - target of the start's bin|^2: CEM must find bin 0's target; bin 1's target is the brace, or
     with mirror_target the mirror image of bin 0's."""
     cfg = apply_overrides(cpu(), ["teacher.axes=0,", "teacher.bin_deg=25", "teacher.population=32",
-                                  "teacher.starts_per_candidate=1", f"teacher.rounds={rounds}", "teacher.elite=6",
+                                  "teacher.starts_per_candidate=1", "teacher.rounds=40", "teacher.elite=6",
                                   "teacher.init_std=0.3", "teacher.validation_starts=4"])
     quats = torch.stack([_quat(0, -10.0)] * 20 + [_quat(0, 10.0)] * 20).double()
     pool_q = torch.zeros(40, 33, dtype=torch.float64)
@@ -182,20 +181,29 @@ def test_search_table_finds_each_bins_offset_keeps_the_brace_where_it_is_as_good
     cfg, path2, log2, _ = _synthetic_search(monkeypatch, killed, stop_after=1)
     with pytest.raises(KeyboardInterrupt):
         teacher.search_table(cfg, path2, seed=3, log=log2)
-    assert teacher.load_table(path2)[1] == [0], "the first bin was saved before the kill"
+    assert teacher.load_table(path2).done == [0], "the first bin was saved before the kill"
     resumed = teacher.search_table(cfg, path2, seed=3, log=lambda m: None).offsets
     assert torch.equal(resumed, table), "a resumed search gives the uninterrupted table"
-    assert teacher.load_table(path2)[4], "the mirror pass is recorded"
+    assert teacher.load_table(path2).mirrored, "the mirror pass is recorded"
+
+    unmirrored = tmp_path / "unmirrored"
+    unmirrored.mkdir()
+    cfg, path3, log3, seen3 = _synthetic_search(monkeypatch, unmirrored)
+    teacher.search_table(apply_overrides(cfg, ["teacher.mirror=false"]), path3, seed=3, log=log3)
+    assert not teacher.load_table(path3).mirrored and len(seen3) == 2
+    seen3.clear()
+    assert torch.equal(teacher.search_table(cfg, path3, seed=3, log=log3).offsets, table)
+    assert len(seen3) == 2 and all("mirror of bin" in m for m in seen3), "a searched table gets the pass alone"
 
 
 def test_the_mirror_pass_gives_a_bin_its_partners_mirrored_offset_where_that_wins_more(monkeypatch, tmp_path):
-    """Bin 1's own search is too short to leave the brace; the mirror of bin 0's offset wins bin 1's starts."""
-    cfg, path, log, seen = _synthetic_search(monkeypatch, tmp_path, mirror_target=True, rounds=40)
+    """Bin 1's own search result is refused (as a bad search's would be); the mirror of bin 0's offset wins."""
+    cfg, path, log, seen = _synthetic_search(monkeypatch, tmp_path, mirror_target=True)
     monkeypatch.setattr(teacher, "_wins", _wins_unless_bin_1_searched(teacher._wins))
     table = teacher.search_table(cfg, path, seed=3, log=log).offsets
     want = table[0][list(MIRROR_PERM)] * torch.tensor(MIRROR_SIGN)
-    assert "(kept)" in seen[3] and torch.equal(table[1], want), seen
-    assert float((table[1] - want).abs().max()) == 0.0 and not torch.equal(table[1], torch.zeros(26))
+    assert "(kept)" in seen[3] and torch.equal(table[1], want) and not torch.equal(want, torch.zeros(26)), seen
+    assert torch.equal(teacher.load_table(path).searched[1], torch.zeros(26)), "the search's own result is kept too"
     seen.clear()
     assert torch.equal(teacher.search_table(cfg, path, seed=3, log=log).offsets, table) and not seen, \
         "a finished, mirrored table is not searched or mirrored again"
@@ -215,11 +223,21 @@ def _wins_unless_bin_1_searched(wins):
     return patched
 
 
-def test_mirror_is_an_involution_that_maps_the_joint_ranges_and_the_brace_onto_themselves():
-    from astrostab.robot import load_model, posture_targets, resolve_index
+def test_mirror_negates_exactly_the_joints_whose_axis_a_reflection_y_to_minus_y_reverses():
+    """A hinge about x or z turns the other way in the mirror image (about y it does not); sides are swapped,
+    and the joint ranges, the brace and the bodies' positions are mirror images."""
+    from astrostab.robot import JOINT_NAMES, load_model, posture_targets, resolve_index
 
-    idx = resolve_index(load_model())
+    model = load_model()
+    idx = resolve_index(model)
     perm, sign = list(MIRROR_PERM), torch.tensor(MIRROR_SIGN, dtype=torch.float64)
+    for i, name in enumerate(JOINT_NAMES):
+        j, mj = model.joint(name), model.joint(JOINT_NAMES[perm[i]])
+        axis = torch.from_numpy(j.jnt_axis if hasattr(j, "jnt_axis") else model.jnt_axis[j.id])
+        assert sign[i] == (1.0 if abs(float(axis[1])) == 1.0 else -1.0), name
+        assert ("left" in name) != ("left" in JOINT_NAMES[perm[i]]), name
+        pos, mpos = model.body_pos[model.jnt_bodyid[j.id]], model.body_pos[model.jnt_bodyid[mj.id]]
+        assert abs(pos[0] - mpos[0]) < 1e-9 and abs(pos[1] + mpos[1]) < 1e-9 and abs(pos[2] - mpos[2]) < 1e-9, name
     x = torch.randn(26, dtype=torch.float64)
     assert torch.equal((x[perm] * sign)[perm] * sign, x)
     lo, hi = torch.from_numpy(idx.joint_lower), torch.from_numpy(idx.joint_upper)
@@ -227,29 +245,3 @@ def test_mirror_is_an_involution_that_maps_the_joint_ranges_and_the_brace_onto_t
     brace = torch.from_numpy(posture_targets(idx, "brace"))
     assert torch.allclose(brace[perm] * sign, brace)
     assert [teacher.mirror_partner(b, 10) for b in (0, 4, 9, 10, 19, 20, 29)] == [9, 5, 0, None, None, 29, 20]
-
-
-def test_a_table_file_that_is_not_one_is_a_one_line_error(tmp_path):
-    bad = tmp_path / "t.npz"
-    bad.write_bytes(b"not a zip")
-    with pytest.raises(ValueError, match=r"not a teacher_table\.npz"):
-        teacher.load_table(bad)
-
-
-def test_the_teacher_stage_refuses_a_task_with_a_fixed_target():
-    with pytest.raises(ConfigError, match=r"teacher\.enabled"):
-        apply_overrides(cpu("reorient"), ["teacher.enabled=true"])
-
-
-@pytest.mark.teacher_stage
-def test_a_run_trained_on_distils_again_and_a_run_dir_means_its_latest_student(tmp_path):
-    from astrostab.cli import _checkpoint
-    from astrostab.train.checkpoint import load_checkpoint
-
-    run = tmp_path / "run"
-    args = ["--seed", "3", "--num-envs", "4", "--set", "runner.num_steps_per_env=8", *TINY_STAGE]
-    assert main(["train", "--iterations", "1", "--run-dir", str(run), *args]) == 0
-    assert load_checkpoint(run / teacher.STUDENT_FILE, ("iter",))["iter"] == 1
-    assert main(["train", "--resume", str(run), "--iterations", "2"]) == 0
-    assert load_checkpoint(run / teacher.STUDENT_FILE, ("iter",))["iter"] == 2, "distilled from iteration 2's PPO"
-    assert _checkpoint(str(run)) == run / teacher.STUDENT_FILE

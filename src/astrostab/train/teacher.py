@@ -16,6 +16,7 @@ import time
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -112,17 +113,28 @@ def _hold(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Te
     return first_episodes(env, actions)
 
 
-def load_table(path: Path) -> tuple[torch.Tensor, list[int], float, float, bool]:
-    """(offsets, bins done, bin_deg, max_deg, mirror pass done) of a teacher_table.npz; a one-line ValueError for
-    anything else."""
+class SavedTable(NamedTuple):
+    offsets: torch.Tensor  # what the teacher holds: the search's results, after the mirror pass if `mirrored`
+    searched: torch.Tensor  # each bin's search result (kept offset or the brace), before any mirror pass
+    done: list[int]
+    bin_deg: float
+    max_deg: float
+    mirrored: bool
+
+
+def load_table(path: Path) -> SavedTable:
+    """A teacher_table.npz (one saved before the mirror pass existed: searched = offsets, not mirrored); a
+    one-line ValueError for anything else."""
     try:
         with np.load(path) as saved:
             offsets, done = saved["offsets"], [int(b) for b in saved["done"]]
             bin_deg, max_deg = float(saved["bin_deg"]), float(saved["max_deg"])
-            mirrored = bool(saved["mirrored"]) if "mirrored" in saved else False
+            searched = saved.get("searched", offsets)
+            mirrored = bool(saved.get("mirrored", False))
     except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
         raise ValueError(f"teacher table {path}: not a teacher_table.npz ({type(e).__name__}: {e})") from None
-    return torch.from_numpy(offsets).float(), done, bin_deg, max_deg, mirrored
+    t = torch.from_numpy
+    return SavedTable(t(offsets).float(), t(searched).float(), done, bin_deg, max_deg, mirrored)
 
 
 def _split(pool_bin: torch.Tensor, b: int, seed: int, cap: int) -> tuple[torch.Generator, torch.Tensor, torch.Tensor]:
@@ -178,17 +190,21 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
     max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))  # the final level's range (Table 5)
     nb = bins_per_axis(tc, max_deg)
     todo = [a * nb + i for a in tc.axes for i in range(nb)]
-    offsets, done, mirrored = torch.zeros(3 * nb, NUM_JOINTS), [], False
+    searched, done, saved = torch.zeros(3 * nb, NUM_JOINTS), [], None
     if path.is_file():
-        saved, saved_done, bin_deg, saved_max, mirrored = load_table(path)
-        if saved.shape != offsets.shape or bin_deg != tc.bin_deg or saved_max != max_deg:
-            raise ValueError(f"teacher table {path}: bins of {bin_deg} deg over +-{saved_max} deg, the config "
-                             f"asks for {tc.bin_deg} deg over +-{max_deg} deg (teacher.bin_deg)")
-        offsets, done = saved, saved_done
-    symmetric = abs(nb * tc.bin_deg - 2.0 * max_deg) < 1e-6  # bin i and bin nb - 1 - i are mirror images
-    mirror = tc.mirror and symmetric and not mirrored
+        saved = load_table(path)
+        if saved.offsets.shape != searched.shape or saved.bin_deg != tc.bin_deg or saved.max_deg != max_deg:
+            raise ValueError(f"teacher table {path}: bins of {saved.bin_deg} deg over +-{saved.max_deg} deg, the "
+                             f"config asks for {tc.bin_deg} deg over +-{max_deg} deg (teacher.bin_deg)")
+        searched, done = saved.searched.clone(), saved.done
+    mirror = tc.mirror and abs(nb * tc.bin_deg - 2.0 * max_deg) < 1e-6  # bin i, bin nb - 1 - i mirror each other
+    if tc.mirror and not mirror:
+        log(f"teacher: no mirror pass: {nb} bins of {tc.bin_deg} deg are not symmetric about 0 over +-{max_deg} deg")
+    if all(b in done for b in todo) and saved is not None and saved.mirrored == mirror:
+        return TiltTable(saved.offsets, tc.bin_deg, max_deg)
     if all(b in done for b in todo) and not mirror:
-        return TiltTable(offsets, tc.bin_deg, max_deg)
+        _save_table(path, searched, searched, done, tc.bin_deg, max_deg, False)
+        return TiltTable(searched, tc.bin_deg, max_deg)
     env = StabilizeEnv(cfg.env, num_envs=tc.population * tc.starts_per_candidate, seed=seed, task=cfg.task)
     env.curriculum.pin("final")
     pool_q, pool_v = _draw_pool(env, tc.pool)
@@ -222,22 +238,24 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
             if table_wins <= brace_wins:
                 kept = torch.zeros_like(mean)
             note = f"; held-out starts: offset {table_wins}/{m}, brace {brace_wins}/{m}"
-        offsets[b] = kept
+        searched[b] = kept
         done.append(b)
-        _save_table(path, offsets, done, tc.bin_deg, max_deg, False)
+        _save_table(path, searched, searched, done, tc.bin_deg, max_deg, False)
         log(f"teacher: bin {b} ({len(idx)} pool starts){note}; {time.time() - t0:.0f} s")
-    if mirror:
+    offsets = searched
+    if mirror:  # always from the searched offsets, so a rerun of the pass gives the same table
         held = {b: _split(pool_bin, b, seed, cap)[1] for b in done}
-        offsets = _mirror_pass(env, offsets, (pool_q, pool_v), held, nb, log)
-        _save_table(path, offsets, done, tc.bin_deg, max_deg, True)
+        offsets = _mirror_pass(env, searched, (pool_q, pool_v), held, nb, log)
+        _save_table(path, offsets, searched, done, tc.bin_deg, max_deg, True)
     env.close()
     return TiltTable(offsets, tc.bin_deg, max_deg)
 
 
-def _save_table(path: Path, offsets: torch.Tensor, done: list[int], bin_deg: float, max_deg: float,
-                mirrored: bool) -> None:
-    atomic_write(path, lambda f: np.savez(f, offsets=offsets.numpy(), done=np.array(sorted(done)), bin_deg=bin_deg,
-                                          max_deg=max_deg, mirrored=mirrored))
+def _save_table(path: Path, offsets: torch.Tensor, searched: torch.Tensor, done: list[int], bin_deg: float,
+                max_deg: float, mirrored: bool) -> None:
+    atomic_write(path, lambda f: np.savez(f, offsets=offsets.numpy(), searched=searched.numpy(),
+                                          done=np.array(sorted(done)), bin_deg=bin_deg, max_deg=max_deg,
+                                          mirrored=mirrored))
 
 
 @torch.no_grad()
