@@ -12,6 +12,7 @@ Then it holds the resulting table (bin -> offset) on `--eval` new starts of anot
     python benchmarks/tilt_posture.py --axes 0 --out benchmarks/results/tilt_roll.npz
     python benchmarks/tilt_posture.py --evaluate benchmarks/results/tilt_roll.npz benchmarks/results/tilt_pitch.npz
     python benchmarks/tilt_posture.py --mirror-check benchmarks/results/teacher_table_c4.npz --seed 33 --per 64
+    python benchmarks/tilt_posture.py --choose A.npz B.npz --seed 35 --per 64 --out chosen.npz
 """
 
 from __future__ import annotations
@@ -172,6 +173,39 @@ def mirror_check(cfg, args) -> None:
     np.savez_compressed(Path(args.out), table=out.numpy(), done=np.array(sorted(done)), edges=EDGES)
 
 
+def _table(path: str) -> tuple[np.ndarray, set[int]]:
+    d = np.load(path)
+    return (d["table"] if "table" in d else d["offsets"]).astype(np.float32), {int(b) for b in d["done"]}
+
+
+def choose(cfg, args) -> None:
+    """Per bin, hold the offset of each table that has the bin on the same `--per` new starts of the bin (`--seed`)
+    and keep the one that wins most (ties: the earlier table); write the chosen table in the package's format."""
+    tables = [_table(p) for p in args.choose]
+    pool_q, pool_v = draw(cfg, args.pool, args.seed, args.level)
+    bins, per = tilt_bin(pool_q), args.per
+    env = search_env(cfg, len(tables) * per, args.level)
+    out, done, t0 = np.zeros((30, 26), np.float32), set().union(*(d for _, d in tables)), time.time()
+    for b in sorted(done):
+        cands = [t[b] for t, d in tables if b in d]
+        out[b] = cands[0]
+        if len(cands) == 1:
+            continue
+        idx = np.flatnonzero(bins == b)
+        idx = idx[np.arange(per) % len(idx)]
+        n = len(tables) * per  # the env's size: unused candidate slots repeat the first
+        cand = torch.from_numpy(np.stack(cands + [cands[0]] * (len(tables) - len(cands)))).repeat_interleave(per, 0)
+        w = hold(env, np.tile(pool_q[idx], (len(tables), 1)), np.tile(pool_v[idx], (len(tables), 1)), cand[:n])
+        rate = w["win"].view(len(tables), per).float().mean(1)[: len(cands)]
+        out[b] = cands[int(rate.argmax())]
+        names = [Path(p).name for p, (_, d) in zip(args.choose, tables, strict=True) if b in d]
+        shown = ", ".join(f"{n} {r:.3f}" for n, r in zip(names, rate.tolist(), strict=True))
+        print(f"  bin {b} ({per} starts of seed {args.seed}): {shown}; {time.time() - t0:.0f} s", flush=True)
+    env.close()
+    np.savez_compressed(Path(args.out), offsets=out, searched=out, done=np.array(sorted(done)), bin_deg=5.0,
+                        max_deg=25.0, mirrored=False)
+
+
 def evaluate(cfg, args) -> None:
     table, done = np.zeros((30, 26), np.float32), set()
     for p in args.evaluate:
@@ -226,6 +260,7 @@ def main() -> None:
     ap.add_argument("--min-std", type=float, default=0.02)
     ap.add_argument("--out", default="benchmarks/results/tilt_posture.npz")
     ap.add_argument("--evaluate", nargs="+", metavar="NPZ")
+    ap.add_argument("--choose", nargs="+", metavar="NPZ", help="per bin, the best of these tables' offsets")
     ap.add_argument("--mirror-check", metavar="NPZ", help="own offset against the mirrored partner bin's, per bin")
     ap.add_argument("--eval", type=int, default=512)
     ap.add_argument("--eval-seed", type=int, default=31)
@@ -233,7 +268,8 @@ def main() -> None:
     torch.set_num_threads(1)
     _, cfg, _ = load_policy(args.checkpoint)
     cfg = apply_overrides(cfg, ["env.sim.num_threads=1", "env.compile_mdp=false", "task=stabilize"])
-    (evaluate if args.evaluate else mirror_check if args.mirror_check else search)(cfg, args)
+    mode = evaluate if args.evaluate else mirror_check if args.mirror_check else choose if args.choose else search
+    mode(cfg, args)
 
 
 if __name__ == "__main__":
