@@ -209,6 +209,38 @@ def test_the_mirror_pass_gives_a_bin_its_partners_mirrored_offset_where_that_win
         "a finished, mirrored table is not searched or mirrored again"
 
 
+def test_refinement_searches_a_weak_bin_again_from_its_offset_and_resumes_exactly(monkeypatch, tmp_path):
+    """Bin 1's search result is refused, so it holds the brace, which wins none of its held-out starts: the
+    refinement (a second CEM from the brace) finds bin 1's target; a kill during it gives the same table."""
+    def run(tmp, stop_after=None):
+        cfg, path, log, seen = _synthetic_search(monkeypatch, tmp, stop_after=stop_after, mirror_target=True)
+        cfg = apply_overrides(cfg, ["teacher.refine_below=0.9", "teacher.refine_rounds=40",
+                                    "teacher.refine_starts=1", "teacher.mirror=false"])
+        monkeypatch.setattr(teacher, "_wins", _wins_unless_bin_1_searched(_plain_wins))
+        return cfg, path, log, seen
+
+    cfg, path, log, seen = run(tmp_path)
+    table = teacher.search_table(cfg, path, seed=3, log=log).offsets
+    assert "bin 1 refined; held-out starts: refined 4/4, searched 0/4 (kept)" in seen[2], seen
+    target = torch.full((26,), 0.3)[list(MIRROR_PERM)] * torch.tensor(MIRROR_SIGN)
+    assert float((table[1] - target).abs().max()) < 0.15, table[1]
+    assert len(seen) == 3, "bin 0 wins all its held-out starts: not refined"
+    saved = teacher.load_table(path)
+    assert saved.refined == [0, 1] and saved.held_wins[:2].tolist() == [4, 4]
+
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    cfg, path2, log2, _ = run(killed, stop_after=3)
+    with pytest.raises(KeyboardInterrupt):
+        teacher.search_table(cfg, path2, seed=3, log=log2)
+    assert teacher.load_table(path2).refined == [0], "killed during bin 1's refinement, before it was saved"
+    monkeypatch.setattr(teacher, "_wins", _plain_wins)  # bin 1's search result is in the file: no more refusals
+    assert torch.equal(teacher.search_table(cfg, path2, seed=3, log=lambda m: None).offsets, table)
+
+
+_plain_wins = teacher._wins
+
+
 def _wins_unless_bin_1_searched(wins):
     """Make bin 1's validation refuse its own CEM result (the brace is kept), as a bad search would."""
     calls = []

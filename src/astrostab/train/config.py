@@ -145,6 +145,13 @@ class TeacherCfg:
     """Floor of the CEM std."""
     validation_starts: int = bounded(64, 0, 100_000)
     """Starts of a bin held out from its search, on which its offset must beat the brace to be kept (0: no check)."""
+    refine_below: float = bounded(0.0, 0.0, 1.0)
+    """A bin whose offset wins less than this share of its held-out starts is searched again from it, with
+    `refine_rounds` rounds of `refine_starts` starts per candidate, and keeps the result if it wins more (0: off)."""
+    refine_rounds: int = bounded(6, 1, 1000)
+    """CEM rounds of a refinement."""
+    refine_starts: int = bounded(32, 1, 4096)
+    """Starts each candidate is held on per refinement round."""
     mirror: bool = False
     """After the search, a roll or yaw bin keeps the mirror image of its partner bin's offset (the angle negated)
     where that wins more of its held-out starts: a second, free candidate from a mirror-symmetric robot."""
@@ -251,6 +258,9 @@ ADDED_KEYS = (
     "runner.device",
     "teacher",
     "teacher.mirror",
+    "teacher.refine_below",
+    "teacher.refine_rounds",
+    "teacher.refine_starts",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 

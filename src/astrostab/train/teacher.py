@@ -120,6 +120,8 @@ class SavedTable(NamedTuple):
     bin_deg: float
     max_deg: float
     mirrored: bool
+    refined: list[int]  # bins the refinement has looked at (refined or not)
+    held_wins: torch.Tensor  # per bin: held-out starts its searched offset wins (-1: not recorded)
 
 
 def load_table(path: Path) -> SavedTable:
@@ -131,10 +133,13 @@ def load_table(path: Path) -> SavedTable:
             bin_deg, max_deg = float(saved["bin_deg"]), float(saved["max_deg"])
             searched = saved.get("searched", offsets)
             mirrored = bool(saved.get("mirrored", False))
+            refined = [int(b) for b in saved.get("refined", [])]
+            held_wins = saved.get("held_wins", np.full(len(offsets), -1))
     except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
         raise ValueError(f"teacher table {path}: not a teacher_table.npz ({type(e).__name__}: {e})") from None
     t = torch.from_numpy
-    return SavedTable(t(offsets).float(), t(searched).float(), done, bin_deg, max_deg, mirrored)
+    return SavedTable(t(offsets).float(), t(searched).float(), done, bin_deg, max_deg, mirrored, refined,
+                      t(np.asarray(held_wins)).long())
 
 
 def _split(pool_bin: torch.Tensor, b: int, seed: int, cap: int) -> tuple[torch.Generator, torch.Tensor, torch.Tensor]:
@@ -146,16 +151,39 @@ def _split(pool_bin: torch.Tensor, b: int, seed: int, cap: int) -> tuple[torch.G
     return gen, idx[:m], idx[m:]
 
 
-def _wins(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-    """Won first episodes of any number of (start, constant action) pairs, in batches that fill the env."""
-    k, out = env.num_envs, []
+def _run(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor
+         ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(won, fitness) of any number of (start, constant action) pairs, in batches that fill the env."""
+    k, won, fit = env.num_envs, [], []
     for s in range(0, len(q), k):
         qq, vv, aa = q[s : s + k], v[s : s + k], actions[s : s + k]
         pad = k - len(qq)
-        won, _ = _hold(env, torch.cat([qq, qq[:1].expand(pad, -1)]), torch.cat([vv, vv[:1].expand(pad, -1)]),
-                       torch.cat([aa, aa[:1].expand(pad, -1)]))
-        out.append(won[: len(qq)])
-    return torch.cat(out)
+        w, f = _hold(env, torch.cat([qq, qq[:1].expand(pad, -1)]), torch.cat([vv, vv[:1].expand(pad, -1)]),
+                     torch.cat([aa, aa[:1].expand(pad, -1)]))
+        won.append(w[: len(qq)])
+        fit.append(f[: len(qq)])
+    return torch.cat(won), torch.cat(fit)
+
+
+def _wins(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    return _run(env, q, v, actions)[0]
+
+
+def _cem(env: StabilizeEnv, pool: tuple[torch.Tensor, torch.Tensor], idx: torch.Tensor, mean: torch.Tensor,
+         tc: TeacherCfg, rounds: int, per: int, gen: torch.Generator) -> torch.Tensor:
+    """CEM over one constant offset: each round holds `population` candidates on the same `per` starts of idx."""
+    pop = tc.population
+    std = torch.full_like(mean, tc.init_std)
+    for _ in range(rounds):
+        cand = (mean + std * torch.randn(pop, len(mean), generator=gen)).clamp(-1.0, 1.0)
+        cand[0] = mean
+        starts = idx[torch.randint(len(idx), (per,), generator=gen)]
+        _, fit = _run(env, pool[0][starts].repeat(pop, 1), pool[1][starts].repeat(pop, 1),
+                      cand.repeat_interleave(per, 0))
+        elite = cand[fit.view(pop, per).mean(1).argsort(descending=True)[: tc.elite]]
+        spread = elite.std(0) if len(elite) > 1 else torch.zeros_like(mean)
+        mean, std = elite.mean(0), spread.clamp_min(tc.min_std)
+    return mean
 
 
 def _mirror_pass(env: StabilizeEnv, offsets: torch.Tensor, pool: tuple[torch.Tensor, torch.Tensor],
@@ -191,25 +219,31 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
     nb = bins_per_axis(tc, max_deg)
     todo = [a * nb + i for a in tc.axes for i in range(nb)]
     searched, done, saved = torch.zeros(3 * nb, NUM_JOINTS), [], None
+    refined, held_wins = [], torch.full((3 * nb,), -1, dtype=torch.long)
     if path.is_file():
         saved = load_table(path)
         if saved.offsets.shape != searched.shape or saved.bin_deg != tc.bin_deg or saved.max_deg != max_deg:
             raise ValueError(f"teacher table {path}: bins of {saved.bin_deg} deg over +-{saved.max_deg} deg, the "
                              f"config asks for {tc.bin_deg} deg over +-{max_deg} deg (teacher.bin_deg)")
-        searched, done = saved.searched.clone(), saved.done
+        searched, done, refined, held_wins = saved.searched.clone(), saved.done, saved.refined, saved.held_wins
     mirror = tc.mirror and abs(nb * tc.bin_deg - 2.0 * max_deg) < 1e-6  # bin i, bin nb - 1 - i mirror each other
     if tc.mirror and not mirror:
         log(f"teacher: no mirror pass: {nb} bins of {tc.bin_deg} deg are not symmetric about 0 over +-{max_deg} deg")
-    if all(b in done for b in todo) and saved is not None and saved.mirrored == mirror:
+    refine = [b for b in todo if tc.refine_below > 0.0 and b not in refined]
+
+    def save(offsets: torch.Tensor, mirrored: bool) -> None:
+        _save_table(path, offsets, searched, done, tc.bin_deg, max_deg, mirrored, refined, held_wins)
+
+    if all(b in done for b in todo) and not refine and saved is not None and saved.mirrored == mirror:
         return TiltTable(saved.offsets, tc.bin_deg, max_deg)
-    if all(b in done for b in todo) and not mirror:
-        _save_table(path, searched, searched, done, tc.bin_deg, max_deg, False)
+    if all(b in done for b in todo) and not refine and not mirror:
+        save(searched, False)
         return TiltTable(searched, tc.bin_deg, max_deg)
     env = StabilizeEnv(cfg.env, num_envs=tc.population * tc.starts_per_candidate, seed=seed, task=cfg.task)
     env.curriculum.pin("final")
-    pool_q, pool_v = _draw_pool(env, tc.pool)
+    pool = pool_q, pool_v = _draw_pool(env, tc.pool)
     pool_bin = attitude_bin(pool_q[:, 3:7].float(), tc.bin_deg, max_deg, nb)
-    pop, per, k = tc.population, tc.starts_per_candidate, env.num_envs
+    k = env.num_envs
     cap = min(tc.validation_starts, k // 2)
     t0 = time.time()
     for b in todo:
@@ -220,16 +254,7 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
         if len(idx) == 0:
             done.append(b)
             continue
-        mean, std = torch.zeros(env.num_actions), torch.full((env.num_actions,), tc.init_std)
-        for _ in range(tc.rounds):
-            cand = (mean + std * torch.randn(pop, env.num_actions, generator=gen)).clamp(-1.0, 1.0)
-            cand[0] = mean
-            starts = idx[torch.randint(len(idx), (per,), generator=gen)]
-            _, fit = _hold(env, pool_q[starts].repeat(pop, 1), pool_v[starts].repeat(pop, 1),
-                           cand.repeat_interleave(per, 0))
-            elite = cand[fit.view(pop, per).mean(1).argsort(descending=True)[: tc.elite]]
-            spread = elite.std(0) if len(elite) > 1 else torch.zeros_like(mean)
-            mean, std = elite.mean(0), spread.clamp_min(tc.min_std)
+        mean = _cem(env, pool, idx, torch.zeros(env.num_actions), tc, tc.rounds, tc.starts_per_candidate, gen)
         kept, note = mean, ""
         if m:  # the offset must beat the brace on the held-out starts of the bin, else the brace
             acts = torch.cat([mean.expand(m, -1), torch.zeros(m, env.num_actions)])
@@ -237,25 +262,47 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
             table_wins, brace_wins = int(won[:m].sum()), int(won[m:].sum())
             if table_wins <= brace_wins:
                 kept = torch.zeros_like(mean)
+            held_wins[b] = max(table_wins, brace_wins)
             note = f"; held-out starts: offset {table_wins}/{m}, brace {brace_wins}/{m}"
         searched[b] = kept
         done.append(b)
-        _save_table(path, searched, searched, done, tc.bin_deg, max_deg, False)
+        save(searched, False)
         log(f"teacher: bin {b} ({len(idx)} pool starts){note}; {time.time() - t0:.0f} s")
+    splits = {b: _split(pool_bin, b, seed, cap) for b in done}
+    unknown = [b for b in refine if held_wins[b] < 0 and len(splits[b][1])]
+    if unknown:  # a table searched before the wins were recorded: count them, all bins in one go
+        h = torch.cat([splits[b][1] for b in unknown])
+        won = _wins(env, pool_q[h], pool_v[h], torch.cat([searched[b].expand(len(splits[b][1]), -1) for b in unknown]))
+        for b, w in zip(unknown, won.split([len(splits[b][1]) for b in unknown]), strict=True):
+            held_wins[b] = int(w.sum())
+    for b in refine:  # a second, larger CEM where the searched offset wins too few held-out starts
+        _, held_out, idx = splits[b]
+        m = len(held_out)
+        if m and len(idx) and held_wins[b] < tc.refine_below * m:
+            gen = torch.Generator().manual_seed(seed * 1009 + b + 1_000_003)
+            mean = _cem(env, pool, idx, searched[b].clone(), tc, tc.refine_rounds, tc.refine_starts, gen)
+            wins = int(_wins(env, pool_q[held_out], pool_v[held_out], mean.expand(m, -1)).sum())
+            log(f"teacher: bin {b} refined; held-out starts: refined {wins}/{m}, searched {int(held_wins[b])}/{m}"
+                + (" (kept)" if wins > held_wins[b] else "") + f"; {time.time() - t0:.0f} s")
+            if wins > held_wins[b]:
+                searched[b], held_wins[b] = mean, wins
+        refined.append(b)
+        save(searched, False)
     offsets = searched
     if mirror:  # always from the searched offsets, so a rerun of the pass gives the same table
-        held = {b: _split(pool_bin, b, seed, cap)[1] for b in done}
-        offsets = _mirror_pass(env, searched, (pool_q, pool_v), held, nb, log)
-        _save_table(path, offsets, searched, done, tc.bin_deg, max_deg, True)
+        held = {b: splits[b][1] for b in done}
+        offsets = _mirror_pass(env, searched, pool, held, nb, log)
+        save(offsets, True)
     env.close()
     return TiltTable(offsets, tc.bin_deg, max_deg)
 
 
 def _save_table(path: Path, offsets: torch.Tensor, searched: torch.Tensor, done: list[int], bin_deg: float,
-                max_deg: float, mirrored: bool) -> None:
+                max_deg: float, mirrored: bool, refined: list[int], held_wins: torch.Tensor) -> None:
     atomic_write(path, lambda f: np.savez(f, offsets=offsets.numpy(), searched=searched.numpy(),
                                           done=np.array(sorted(done)), bin_deg=bin_deg, max_deg=max_deg,
-                                          mirrored=mirrored))
+                                          mirrored=mirrored, refined=np.array(sorted(refined), dtype=np.int64),
+                                          held_wins=held_wins.numpy()))
 
 
 @torch.no_grad()
