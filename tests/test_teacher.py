@@ -277,3 +277,29 @@ def test_mirror_negates_exactly_the_joints_whose_axis_a_reflection_y_to_minus_y_
     brace = torch.from_numpy(posture_targets(idx, "brace"))
     assert torch.allclose(brace[perm] * sign, brace)
     assert [teacher.mirror_partner(b, 10) for b in (0, 4, 9, 10, 19, 20, 29)] == [9, 5, 0, None, None, 29, 20]
+
+
+def test_a_table_file_that_is_not_one_is_a_one_line_error(tmp_path):
+    bad = tmp_path / "t.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match=r"not a teacher_table\.npz"):
+        teacher.load_table(bad)
+
+
+def test_the_teacher_stage_refuses_a_task_with_a_fixed_target():
+    with pytest.raises(ConfigError, match=r"teacher\.enabled"):
+        apply_overrides(cpu("reorient"), ["teacher.enabled=true"])
+
+
+@pytest.mark.teacher_stage
+def test_a_run_trained_on_distils_again_and_a_run_dir_means_its_latest_student(tmp_path):
+    from astrostab.cli import _checkpoint
+    from astrostab.train.checkpoint import load_checkpoint
+
+    run = tmp_path / "run"
+    args = ["--seed", "3", "--num-envs", "4", "--set", "runner.num_steps_per_env=8", *TINY_STAGE]
+    assert main(["train", "--iterations", "1", "--run-dir", str(run), *args]) == 0
+    assert load_checkpoint(run / teacher.STUDENT_FILE, ("iter",))["iter"] == 1
+    assert main(["train", "--resume", str(run), "--iterations", "2"]) == 0
+    assert load_checkpoint(run / teacher.STUDENT_FILE, ("iter",))["iter"] == 2, "distilled from iteration 2's PPO"
+    assert _checkpoint(str(run)) == run / teacher.STUDENT_FILE
