@@ -113,7 +113,7 @@ def search(cfg, args) -> None:
     nb = len(EDGES) - 1
     todo = args.bins or [a * nb + i for a in args.axes for i in range(nb)]
     table = np.zeros((3 * nb, 26), np.float32)
-    init = np.load(args.init)["table"] if args.init else None
+    init = _table(args.init)[0] if args.init else None
     history = np.zeros((3 * nb, args.iters, 2), np.float32)  # per round: the mean's wins, the best candidate's
     out = Path(args.out)
     t0 = time.time()
