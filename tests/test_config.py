@@ -362,6 +362,7 @@ def test_cpu_recipe_is_the_paper_plus_the_documented_differences():
         "policy.std_cap_scales_lr=true", "policy.actor_output_gain=0",
     ]
     for task in ("stabilize", "reorient"):
-        teacher_on = ["teacher.enabled=true", "teacher.mirror=true"]  # the table reads the target: stabilize only
+        teacher_on = ["teacher.enabled=true", "teacher.mirror=true", "teacher.refine_below=0.85",
+                      "teacher.axes=0,1"]  # the table reads the target: stabilize only
         own = differences + (teacher_on if task == "stabilize" else [])
         assert to_dict(validate(cpu(task))) == to_dict(apply_overrides(paper(task), own))

@@ -18,7 +18,8 @@ from astrostab.train.config import cpu
 TINY_STAGE = ["--set", "teacher.pool=32", "--set", "teacher.population=2", "--set", "teacher.starts_per_candidate=2",
               "--set", "teacher.elite=1", "--set", "teacher.rounds=1", "--set", "teacher.axes=0,",
               "--set", "teacher.bin_deg=25", "--set", "teacher.validation_starts=2", "--set", "teacher.dagger_rounds=1",
-              "--set", "teacher.dagger_envs=2", "--set", "teacher.dagger_steps=8"]
+              "--set", "teacher.dagger_envs=2", "--set", "teacher.dagger_steps=8", "--set", "teacher.refine_rounds=1",
+              "--set", "teacher.refine_starts=2"]
 
 
 def _quat(axis: int, deg: float) -> torch.Tensor:
@@ -138,7 +139,7 @@ def _synthetic_search(monkeypatch, tmp_path, stop_after: int | None = None, mirr
     with mirror_target the mirror image of bin 0's."""
     cfg = apply_overrides(cpu(), ["teacher.axes=0,", "teacher.bin_deg=25", "teacher.population=32",
                                   "teacher.starts_per_candidate=1", "teacher.rounds=40", "teacher.elite=6",
-                                  "teacher.init_std=0.3", "teacher.validation_starts=4"])
+                                  "teacher.init_std=0.3", "teacher.validation_starts=4", "teacher.refine_below=0"])
     quats = torch.stack([_quat(0, -10.0)] * 20 + [_quat(0, 10.0)] * 20).double()
     pool_q = torch.zeros(40, 33, dtype=torch.float64)
     pool_q[:, 3:7] = quats

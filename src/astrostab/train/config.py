@@ -233,6 +233,8 @@ def cpu(task: str = "stabilize") -> TrainCfg:
     p.std_lin_vel_ratio, p.std_cap_scales_lr = 5.0, True
     p.actor_output_gain = 0.0
     cfg.teacher.enabled = cfg.teacher.mirror = task == "stabilize"  # the table reads the start attitude (target)
+    if task == "stabilize":  # D2R: refinement +8 of 150; yaw bins lost to the brace (C4 did not search them)
+        cfg.teacher.refine_below, cfg.teacher.axes = 0.85, (0, 1)
     return cfg
 
 
