@@ -148,9 +148,8 @@ def search(cfg, args) -> None:
 def mirror_check(cfg, args) -> None:
     """Hold each roll and yaw bin's own offset and its partner bin's mirrored offset on new starts of the bin; write
     the table that keeps, per bin, whichever won more of them."""
-    d = np.load(args.mirror_check)
-    table = torch.from_numpy(d["table"] if "table" in d else d["offsets"]).float()
-    done = {int(b) for b in d["done"]}
+    saved, done = _table(args.mirror_check)
+    table = torch.from_numpy(saved)
     pool_q, pool_v = draw(cfg, args.pool, args.seed, args.level)
     bins = tilt_bin(pool_q)
     per = args.per
@@ -202,17 +201,17 @@ def choose(cfg, args) -> None:
         shown = ", ".join(f"{n} {r:.3f}" for n, r in zip(names, rate.tolist(), strict=True))
         print(f"  bin {b} ({per} starts of seed {args.seed}): {shown}; {time.time() - t0:.0f} s", flush=True)
     env.close()
-    np.savez_compressed(Path(args.out), offsets=out, searched=out, done=np.array(sorted(done)), bin_deg=5.0,
-                        max_deg=25.0, mirrored=False)
+    np.savez_compressed(Path(args.out), offsets=out, searched=out, done=np.array(sorted(done)),
+                        bin_deg=float(EDGES[1] - EDGES[0]), max_deg=-float(EDGES[0]), mirrored=False)
 
 
 def evaluate(cfg, args) -> None:
     table, done = np.zeros((30, 26), np.float32), set()
     for p in args.evaluate:
-        d = np.load(p)
-        for b in d["done"]:
-            table[b] = (d["table"] if "table" in d else d["offsets"])[b]
-            done.add(int(b))
+        saved, bins_done = _table(p)
+        for b in bins_done:
+            table[b] = saved[b]
+            done.add(b)
     q, v = draw(cfg, args.eval, args.eval_seed, args.level)
     b = tilt_bin(q)
     n = len(q)
