@@ -71,6 +71,15 @@ def test_first_episodes_is_deterministic_per_start_and_ranks_wins_first():
         won, fit = teacher.first_episodes(env, torch.zeros(4, env.num_actions))
         assert torch.equal(won[:2], won[2:]) and torch.allclose(fit[:2], fit[2:]), "MuJoCo is deterministic"
         assert bool(((fit >= 10.0) == won).all()), "a win outscores every loss"
+        seen = []
+
+        def policy(obs):  # closed loop: called on each step's observations
+            seen.append(obs["actor"].shape[0])
+            return torch.zeros(4, env.num_actions)
+
+        won2, fit2 = teacher.first_episodes(env, policy)
+        assert torch.equal(won, won2) and torch.allclose(fit, fit2), "a policy is held on the same starts"
+        assert seen and set(seen) == {4}
     finally:
         env.close()
 

@@ -69,12 +69,14 @@ class TiltTable:
         return self.offsets[attitude_bin(target_quat, self.bin_deg, self.max_deg, self.nb)]
 
 
-def first_episodes(env: StabilizeEnv, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(won, fitness) of each env's first episode from its held start under its constant action. Fitness of a
-    loss: -log of the smallest max(v / v_min, dtheta / theta_min, |w| / w_min) it reached, plus its longest calm
-    run as a fraction of the dwell window; a win scores 10 and more (earlier is better)."""
+def first_episodes(env: StabilizeEnv, actions: torch.Tensor | Callable[[dict], torch.Tensor]
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(won, fitness) of each env's first episode from its held start under its constant action (or a policy of
+    the observations). Fitness of a loss: -log of the smallest max(v / v_min, dtheta / theta_min, |w| / w_min) it
+    reached, plus its longest calm run as a fraction of the dwell window; a win scores 10 and more (earlier is
+    better)."""
     n = env.num_envs
-    env.reset()
+    obs, _ = env.reset()
     p, s = env.curriculum.params, env.state
     v_min, th_min, w_min = p.lin_vel_min_mps, math.radians(p.attitude_min_deg), p.ang_vel_min_radps
     ended = torch.zeros(n, dtype=torch.bool)
@@ -83,7 +85,7 @@ def first_episodes(env: StabilizeEnv, actions: torch.Tensor) -> tuple[torch.Tens
     closest = torch.full((n,), math.inf)
     calm = torch.zeros(n, dtype=torch.long)
     for t in range(env.max_episode_length):
-        _, _, dones, _ = env.step(actions)
+        obs, _, dones, _ = env.step(actions(obs) if callable(actions) else actions)
         live = ~ended
         now = torch.stack([s.lin_speed / v_min, s.attitude_error / th_min, s.ang_speed / w_min], -1).amax(-1)
         closest = torch.where(live, torch.minimum(closest, now), closest)
