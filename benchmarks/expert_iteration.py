@@ -15,7 +15,6 @@ student wins are labelled with its own action. The actor is regressed (MSE) on a
 from __future__ import annotations
 
 import argparse
-import copy
 import time
 from pathlib import Path
 
@@ -23,37 +22,39 @@ import torch
 
 from astrostab.env import StabilizeEnv
 from astrostab.eval.policy import load_policy
-from astrostab.train.checkpoint import POLICY_KEYS, load_checkpoint, save_checkpoint
+from astrostab.train.checkpoint import save_checkpoint
 from astrostab.train.teacher import _draw_pool, first_episodes
 
 
-@torch.no_grad()
-def run(env: StabilizeEnv, actor, q: torch.Tensor, v: torch.Tensor, delta: torch.Tensor):
-    """(won, fitness) of the student plus a constant offset per (start, offset) pair, in env-sized batches."""
-    k, won, fit = env.num_envs, [], []
+def batches(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, delta: torch.Tensor):
+    """For each env-sized slice of (start, offset) pairs: its length and its offsets, the env holding its starts
+    (the last slice padded with copies of its first pair)."""
+    k = env.num_envs
     for s in range(0, len(q), k):
         qq, vv, dd = q[s : s + k], v[s : s + k], delta[s : s + k]
         pad = k - len(qq)
         env.hold_starts(torch.cat([qq, qq[:1].expand(pad, -1)]), torch.cat([vv, vv[:1].expand(pad, -1)]))
-        d = torch.cat([dd, dd[:1].expand(pad, -1)])
+        yield len(qq), torch.cat([dd, dd[:1].expand(pad, -1)])
+
+
+@torch.no_grad()
+def run(env: StabilizeEnv, actor, q: torch.Tensor, v: torch.Tensor, delta: torch.Tensor):
+    """(won, fitness) of the student plus a constant offset per (start, offset) pair."""
+    won, fit = [], []
+    for n, d in batches(env, q, v, delta):
         w, f = first_episodes(env, lambda obs, d=d: (actor(obs) + d).clamp(-1.0, 1.0))
-        won.append(w[: len(qq)])
-        fit.append(f[: len(qq)])
+        won.append(w[:n])
+        fit.append(f[:n])
     return torch.cat(won), torch.cat(fit)
 
 
 @torch.no_grad()
 def labels(env: StabilizeEnv, actor, q, v, delta, every: int) -> tuple[torch.Tensor, torch.Tensor]:
     """(actor obs, old action + offset) every `every`-th step of each start's first episode under that offset."""
-    xs, ys, k = [], [], env.num_envs
-    for s in range(0, len(q), k):
-        qq, vv, dd = q[s : s + k], v[s : s + k], delta[s : s + k]
-        n, pad = len(qq), k - len(qq)
-        env.hold_starts(torch.cat([qq, qq[:1].expand(pad, -1)]), torch.cat([vv, vv[:1].expand(pad, -1)]))
-        d = torch.cat([dd, dd[:1].expand(pad, -1)])
+    xs, ys = [], []
+    for n, d in batches(env, q, v, delta):
         obs, _ = env.reset()
-        live = torch.ones(k, dtype=torch.bool)
-        live[n:] = False
+        live = torch.arange(env.num_envs) < n
         for t in range(env.max_episode_length):
             act = (actor(obs) + d).clamp(-1.0, 1.0)
             if t % every == 0:
@@ -81,9 +82,7 @@ def main() -> None:
     ap.add_argument("--eval-starts", type=int, default=256)
     ap.add_argument("--seed", type=int, default=51)
     args = ap.parse_args()
-    actor, cfg, _ = load_policy(args.student)
-    payload = load_checkpoint(args.student, POLICY_KEYS)
-    cfg.env.sim.num_threads = 0
+    actor, cfg, payload = load_policy(args.student)
     env = StabilizeEnv(cfg.env, num_envs=args.envs, seed=args.seed, task=cfg.task)
     env.curriculum.pin("final")
     gen = torch.Generator().manual_seed(args.seed)
@@ -121,9 +120,9 @@ def main() -> None:
         print(f"iter {it}: search starts: student {float(won[:, 0].float().mean()):.3f}, some offset "
               f"{float(ok.float().mean()):.3f}; {len(X)} labels, loss {last:.5f}; judge starts: "
               f"{judged:.3f} (first {first:.3f}); {time.time() - t0:.0f} s", flush=True)
-        out = {**payload, "actor_state_dict": copy.deepcopy(actor.state_dict())}
+        out = {**payload, "actor_state_dict": actor.state_dict()}
         save_checkpoint(out, Path(args.out).with_name(f"{Path(args.out).stem}_it{it}.pt"))
-    save_checkpoint(out, args.out)
+    save_checkpoint({**payload, "actor_state_dict": actor.state_dict()}, args.out)
     env.close()
 
 

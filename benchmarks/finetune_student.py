@@ -25,9 +25,8 @@ from astrostab.train.config import load_train_cfg
 from astrostab.train.runner import Runner, seed_everything, train
 
 
-def first_checkpoint(student: Path, run_dir: Path, overrides: list[str]) -> int:
+def first_checkpoint(payload: dict, run_dir: Path, overrides: list[str]) -> None:
     """model_<iter>.pt in run_dir: the student's actor and curriculum, a fresh critic and optimizer."""
-    payload = load_checkpoint(student, POLICY_KEYS)
     cfg = apply_overrides(load_train_cfg(payload["config"]), ["teacher.enabled=false", *overrides])
     it = int(payload["iter"])
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -41,7 +40,6 @@ def first_checkpoint(student: Path, run_dir: Path, overrides: list[str]) -> int:
     runner.current_learning_iteration = it - 1  # save() records the next iteration to run
     runner.save(str(run_dir / f"model_{it}.pt"))
     env.close()
-    return it
 
 
 def main() -> None:
@@ -54,9 +52,10 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="more config overrides")
     args = ap.parse_args()
     run_dir = Path(args.run_dir)
-    it = int(load_checkpoint(student := Path(args.student), POLICY_KEYS)["iter"])
+    payload = load_checkpoint(args.student, POLICY_KEYS)
+    it = int(payload["iter"])
     if not checkpoints_in(run_dir):
-        first_checkpoint(student, run_dir, args.set)
+        first_checkpoint(payload, run_dir, args.set)
     base = load_train_cfg(json.loads((run_dir / "config.json").read_text()))
     t0 = time.time()
     for stop, lr in ((it + args.warmup, 1e-9), (it + args.warmup + args.iterations, args.lr)):
