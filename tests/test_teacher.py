@@ -313,3 +313,63 @@ def test_a_run_trained_on_distils_again_and_a_run_dir_means_its_latest_student(t
     assert main(["train", "--resume", str(run), "--iterations", "2"]) == 0
     assert load_checkpoint(run / teacher.STUDENT_FILE, ("iter",))["iter"] == 2, "distilled from iteration 2's PPO"
     assert _checkpoint(str(run)) == run / teacher.STUDENT_FILE
+
+
+def test_the_teachers_feedback_adds_a_linear_correction_of_the_attitude_error_the_actor_reads():
+    offsets = torch.full((30, 26), 0.1)
+    gain = torch.zeros(26, 3)
+    gain[5, 0], gain[7, 1] = -2.0, 3.0
+    table = teacher.TiltTable(offsets, 5.0, 25.0, feedback=gain)
+    target = _quat(0, 12.0)[None]
+    q_diff = _quat(0, 4.0)[None]  # rolled 4 deg past the target
+    a = table(target, q_diff)
+    assert torch.allclose(a[0, 5], torch.tensor(0.1 - 2.0 * 2 * math.sin(math.radians(2.0))), atol=1e-6)
+    assert torch.allclose(a[0, 7], torch.tensor(0.1)) and torch.allclose(a[0, :5], torch.full((5,), 0.1))
+    assert torch.equal(table(target, -q_diff), a), "q and -q are the same error"
+    assert torch.equal(table(target), offsets[:1]), "no error given: the bin's offset"
+    assert table(target, _quat(0, 60.0)[None])[0, 5] == -1.0, "clamped to the action range"
+    cfg = cpu()
+    env = StabilizeEnv(cfg.env, num_envs=2, seed=5)
+    try:
+        env.curriculum.pin("final")
+        env.reset()
+        from astrostab.env.observations import relative_orientation
+
+        s = env.state
+        assert torch.equal(table.act(s), table(s.target_quat, relative_orientation(s)))
+        assert torch.equal(env.get_observations()["actor"][:, -4:], relative_orientation(s)), \
+            "the actor observes the q_diff the feedback reads (its newest frame's last 4 entries)"
+    finally:
+        env.close()
+
+
+def test_identify_feedback_recovers_a_linear_response_from_paired_probes_and_reuses_its_file(monkeypatch, tmp_path):
+    """A made-up braced attitude: each start's own error plus J delta. The paired probes cancel the start's
+    error, so least squares recovers J exactly; the feedback is -k pinv(J); a rerun reads the saved J."""
+    cfg = apply_overrides(cpu(), ["teacher.feedback_gain=0.5", "teacher.feedback_starts=40"])
+    jac = torch.randn(3, 26, generator=torch.Generator().manual_seed(0))
+    calls = []
+
+    def braced(env, table, delta):
+        n = env.num_envs // (teacher.PROBES + 1)
+        calls.append(n)
+        own = torch.randn(n, 3).repeat_interleave(teacher.PROBES + 1, 0)
+        return own + delta @ jac.T, torch.ones(env.num_envs, dtype=torch.bool)
+
+    monkeypatch.setattr(teacher, "_braced_error", braced)
+    table = teacher.TiltTable(torch.zeros(30, 26), 5.0, 25.0)
+    path, seen = tmp_path / teacher.FEEDBACK_FILE, []
+    gain = teacher.identify_feedback(cfg, table, path, seed=1, log=seen.append)
+    assert calls == [40] and path.is_file() and "R^2 per axis 1.00 1.00 1.00" in seen[0], seen
+    assert torch.allclose(gain, -0.5 * torch.linalg.pinv(jac), atol=1e-4)
+    assert torch.allclose(jac @ gain, -0.5 * torch.eye(3), atol=1e-4), "the loop gain is -k on each error axis"
+    again = teacher.identify_feedback(apply_overrides(cfg, ["teacher.feedback_gain=1.0"]), table, path, seed=1,
+                                      log=seen.append)
+    assert calls == [40] and len(seen) == 1 and torch.allclose(again, 2.0 * gain, atol=1e-5), "J read, k applied"
+    path.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match=r"not a teacher_feedback\.npz"):
+        teacher.identify_feedback(cfg, table, path, seed=1)
+    dead = torch.zeros(160, dtype=torch.bool)  # no start runs PROBE_STEPS under every probe
+    monkeypatch.setattr(teacher, "_braced_error", lambda env, table, delta: (torch.zeros(160, 3), dead))
+    with pytest.raises(ValueError, match=r"raise teacher\.feedback_starts"):
+        teacher.identify_feedback(cfg, table, tmp_path / "none.npz", seed=1)

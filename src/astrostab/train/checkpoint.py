@@ -93,8 +93,9 @@ def slim_policy(src: str | Path, dst: str | Path) -> Path:
         "env_state": {"curriculum": payload["env_state"]["curriculum"]},
         "infos": payload.get("infos", {}),
     }
-    if "teacher_table" in payload:  # a distilled student keeps the table it was taught
-        slim["teacher_table"] = payload["teacher_table"]
+    for key in ("teacher_table", "teacher_feedback"):  # a distilled student keeps the teacher it was taught by
+        if key in payload:
+            slim[key] = payload[key]
     return save_checkpoint(slim, dst)
 
 

@@ -155,6 +155,13 @@ class TeacherCfg:
     mirror: bool = False
     """After the search, a roll or yaw bin keeps the mirror image of its partner bin's offset (the angle negated)
     where that wins more of its held-out starts: a second, free candidate from a mirror-symmetric robot."""
+    feedback_gain: float = bounded(0.0, 0.0, 100.0)
+    """k of the teacher's attitude feedback: it adds -k pinv(J) e to its bin's offset, e the attitude error the
+    actor reads in q_diff and J the braced attitude's response to the offset, identified after the search (0: off)."""
+    feedback_starts: int = bounded(512, 1, 100_000)
+    """Final-level starts on which J is identified (each under its offset and 3 perturbed copies of it)."""
+    feedback_std: float = bounded(0.05, 0.0, 1.0, open_lo=True)
+    """Std of the identification's perturbations of the offset (action space)."""
     dagger_rounds: int = bounded(8, 0, 1000)
     """Student rollouts after the teacher's (round 0); each is labelled by the teacher and added."""
     dagger_envs: int = bounded(128, 1, 1_000_000)
@@ -263,6 +270,9 @@ ADDED_KEYS = (
     "teacher.refine_below",
     "teacher.refine_rounds",
     "teacher.refine_starts",
+    "teacher.feedback_gain",
+    "teacher.feedback_starts",
+    "teacher.feedback_std",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 

@@ -23,6 +23,8 @@ import torch
 from rsl_rl.models import MLPModel
 
 from astrostab.env import StabilizeEnv
+from astrostab.env.observations import relative_orientation
+from astrostab.env.state import MdpState
 from astrostab.env.terminations import REASONS
 from astrostab.robot import MIRROR_PERM, MIRROR_SIGN, NUM_JOINTS
 from astrostab.train.checkpoint import atomic_write, load_checkpoint, save_checkpoint
@@ -30,7 +32,11 @@ from astrostab.train.config import TeacherCfg, TrainCfg
 
 SUCCESS = REASONS.index("success")
 TABLE_FILE = "teacher_table.npz"
+FEEDBACK_FILE = "teacher_feedback.npz"
 STUDENT_FILE = "model_student.pt"
+PROBES = 3  # perturbed copies of each identification start, beside its unperturbed one
+PROBE_STEPS = 300  # steps of an identification rollout: braced by then (first contacts at 20-40 steps)
+PROBE_WINDOW = 50  # its last steps, over which the attitude error is averaged
 
 
 def current_student(run_dir: Path, ppo_iter: int) -> Path | None:
@@ -58,15 +64,27 @@ def mirror_partner(b: int, nb: int) -> int | None:
     return None if axis == 1 else axis * nb + nb - 1 - i
 
 
-class TiltTable:
-    """The teacher: a brace offset (action space) per attitude bin, read from the episode's target attitude."""
+def attitude_error_vector(q_diff: torch.Tensor) -> torch.Tensor:
+    """(N, 3) rad: the small-angle rotation vector 2 vec(q_diff) of the actor's q_diff = q_target^-1 q_base."""
+    return 2.0 * q_diff[:, 1:] * torch.where(q_diff[:, :1] < 0, -1.0, 1.0)
 
-    def __init__(self, offsets: torch.Tensor, bin_deg: float, max_deg: float):
-        self.offsets, self.bin_deg, self.max_deg = offsets, bin_deg, max_deg
+
+class TiltTable:
+    """The teacher: a brace offset (action space) per attitude bin, read from the episode's target attitude, plus
+    (where `feedback` is given, (26, 3)) a linear correction of the attitude error the actor observes in q_diff."""
+
+    def __init__(self, offsets: torch.Tensor, bin_deg: float, max_deg: float, feedback: torch.Tensor | None = None):
+        self.offsets, self.bin_deg, self.max_deg, self.feedback = offsets, bin_deg, max_deg, feedback
         self.nb = offsets.shape[0] // 3
 
-    def __call__(self, target_quat: torch.Tensor) -> torch.Tensor:
-        return self.offsets[attitude_bin(target_quat, self.bin_deg, self.max_deg, self.nb)]
+    def __call__(self, target_quat: torch.Tensor, q_diff: torch.Tensor | None = None) -> torch.Tensor:
+        a = self.offsets[attitude_bin(target_quat, self.bin_deg, self.max_deg, self.nb)]
+        if self.feedback is None or q_diff is None:
+            return a
+        return (a + attitude_error_vector(q_diff) @ self.feedback.T).clamp(-1.0, 1.0)
+
+    def act(self, s: MdpState) -> torch.Tensor:
+        return self(s.target_quat, relative_orientation(s) if self.feedback is not None else None)
 
 
 def first_episodes(env: StabilizeEnv, actions: torch.Tensor | Callable[[dict], torch.Tensor]
@@ -299,6 +317,63 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
     return TiltTable(offsets, tc.bin_deg, max_deg)
 
 
+@torch.no_grad()
+def _braced_error(env: StabilizeEnv, table: TiltTable, delta: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(mean attitude error vector over the last PROBE_WINDOW of PROBE_STEPS steps, still running then) of each
+    env under its bin's offset plus its constant `delta`, from the env's held starts."""
+    env.reset()
+    s = env.state
+    alive = torch.ones(env.num_envs, dtype=torch.bool)
+    acc = torch.zeros(env.num_envs, 3)
+    for t in range(PROBE_STEPS):
+        _, _, dones, _ = env.step((table(s.target_quat) + delta).clamp(-1.0, 1.0))
+        alive &= ~dones
+        if t >= PROBE_STEPS - PROBE_WINDOW:
+            acc += attitude_error_vector(relative_orientation(s))
+    return acc / PROBE_WINDOW, alive
+
+
+def identify_feedback(cfg: TrainCfg, table: TiltTable, path: Path, seed: int,
+                      log: Callable[[str], None] = print) -> torch.Tensor:
+    """J = d(braced attitude error)/d(offset), (3, 26), by least squares over paired probes (each start under
+    its bin's offset and under PROBES perturbed copies of it: the start's own error cancels), saved to `path`
+    (a rerun reads it). The teacher's feedback is then -feedback_gain * pinv(J): a proportional correction of
+    the error through the posture directions that move the braced attitude."""
+    tc = cfg.teacher
+    if path.is_file():
+        try:
+            with np.load(path) as saved:
+                jac = torch.from_numpy(saved["jacobian"]).float()
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+            raise ValueError(f"teacher feedback {path}: not a {FEEDBACK_FILE} ({type(e).__name__}: {e})") from None
+        if jac.shape != (3, NUM_JOINTS):
+            raise ValueError(f"teacher feedback {path}: jacobian of shape {tuple(jac.shape)}, need (3, {NUM_JOINTS})")
+    else:
+        n = tc.feedback_starts
+        env = StabilizeEnv(cfg.env, num_envs=n * (PROBES + 1), seed=seed, task=cfg.task)
+        env.curriculum.pin("final")
+        q, v = _draw_pool(env, n)
+        gen = torch.Generator().manual_seed(seed)
+        delta = tc.feedback_std * torch.randn(n, PROBES + 1, NUM_JOINTS, generator=gen)
+        delta[:, 0] = 0.0
+        env.hold_starts(q.repeat_interleave(PROBES + 1, 0), v.repeat_interleave(PROBES + 1, 0))
+        err, alive = _braced_error(env, table, delta.view(-1, NUM_JOINTS))
+        env.close()
+        err, ok = err.view(n, PROBES + 1, 3), alive.view(n, PROBES + 1).all(1)
+        if int(ok.sum()) * PROBES < 2 * NUM_JOINTS:
+            raise ValueError(f"teacher feedback: only {int(ok.sum())} of {n} identification starts ran "
+                             f"{PROBE_STEPS} steps under every probe; raise teacher.feedback_starts")
+        de = (err[:, 1:] - err[:, :1])[ok].reshape(-1, 3)
+        dd = delta[:, 1:][ok].reshape(-1, NUM_JOINTS)
+        jac = torch.linalg.lstsq(dd, de).solution.T.contiguous()
+        resid = de - dd @ jac.T
+        r2 = 1.0 - resid.pow(2).sum(0) / (de - de.mean(0)).pow(2).sum(0).clamp_min(1e-12)
+        atomic_write(path, lambda f: np.savez(f, jacobian=jac.numpy(), starts=int(ok.sum()), r2=r2.numpy()))
+        log(f"teacher: feedback identified on {int(ok.sum())} of {n} starts, R^2 per axis "
+            + " ".join(f"{x:.2f}" for x in r2.tolist()))
+    return -tc.feedback_gain * torch.linalg.pinv(jac)
+
+
 def _save_table(path: Path, offsets: torch.Tensor, searched: torch.Tensor, done: list[int], bin_deg: float,
                 max_deg: float, mirrored: bool, refined: list[int], held_wins: torch.Tensor) -> None:
     atomic_write(path, lambda f: np.savez(f, offsets=offsets.numpy(), searched=searched.numpy(),
@@ -315,7 +390,7 @@ def _collect(env: StabilizeEnv, actor: MLPModel, teacher: TiltTable, tc: Teacher
     n, row, wins, ends = env.num_envs, 0, 0, 0
     for t in range(tc.dagger_steps):
         keep = t % tc.sample_every == 0
-        label = teacher(env.state.target_quat) if keep or use_teacher else None
+        label = teacher.act(env.state) if keep or use_teacher else None
         if keep:
             xs[row : row + n], ys[row : row + n] = obs["actor"], label
             row += n
@@ -369,11 +444,15 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
     cfg.env.sim.backend, cfg.runner.device = "rollout", "cpu"
     seed = cfg.runner.seed
     table = search_table(cfg, run_dir / TABLE_FILE, seed + 1, log)
+    if cfg.teacher.feedback_gain > 0.0:
+        table.feedback = identify_feedback(cfg, table, run_dir / FEEDBACK_FILE, seed + 3, log)
     actor = build_actor(cfg)
     actor.load_state_dict({k: v.cpu() for k, v in payload["actor_state_dict"].items()})
     distill(cfg, actor, table, seed + 2, log)
     out = run_dir / STUDENT_FILE
     student = {"actor_state_dict": actor.state_dict(), "teacher_table": table.offsets, "config": trained}
+    if table.feedback is not None:
+        student["teacher_feedback"] = table.feedback
     save_checkpoint({**payload, **student}, out)
     log(f"teacher: wrote {out}")
     return out
