@@ -296,9 +296,12 @@ def test_a_table_file_that_is_not_one_is_a_one_line_error(tmp_path):
         teacher.load_table(bad)
 
 
-def test_the_teacher_stage_refuses_a_task_with_a_fixed_target():
-    with pytest.raises(ConfigError, match=r"teacher\.enabled"):
-        apply_overrides(cpu("reorient"), ["teacher.enabled=true"])
+def test_the_teacher_stage_refuses_a_table_for_a_task_with_a_fixed_target_but_takes_the_brace_with_feedback():
+    for bad in (["teacher.axes=0,", "teacher.feedback_gain=1"], ["teacher.axes=,", "teacher.feedback_gain=0"]):
+        with pytest.raises(ConfigError, match=r"teacher\.enabled"):
+            apply_overrides(cpu("reorient"), ["teacher.enabled=true", *bad])
+    cfg = apply_overrides(cpu("reorient"), ["teacher.enabled=true", "teacher.axes=,", "teacher.feedback_gain=1"])
+    assert cfg.teacher.axes == ()
 
 
 @pytest.mark.teacher_stage
@@ -328,6 +331,10 @@ def test_the_teachers_feedback_adds_a_linear_correction_of_the_attitude_error_th
     assert torch.equal(table(target, -q_diff), a), "q and -q are the same error"
     assert torch.equal(table(target), offsets[:1]), "no error given: the bin's offset"
     assert table(target, _quat(0, 60.0)[None])[0, 5] == -1.0, "clamped to the action range"
+    spin = torch.tensor([[0.1, 0.0, 0.0]])
+    assert torch.equal(table(target, q_diff, spin), a), "no damping: the angular velocity is not read"
+    table.damping = 0.5
+    assert torch.allclose(table(target, q_diff, spin)[0, 5], a[0, 5] - 2.0 * 0.5 * 0.1, atol=1e-6)
     cfg = cpu()
     env = StabilizeEnv(cfg.env, num_envs=2, seed=5)
     try:
@@ -336,9 +343,10 @@ def test_the_teachers_feedback_adds_a_linear_correction_of_the_attitude_error_th
         from astrostab.env.observations import relative_orientation
 
         s = env.state
-        assert torch.equal(table.act(s), table(s.target_quat, relative_orientation(s)))
+        assert torch.equal(table.act(s), table(s.target_quat, relative_orientation(s), s.base_ang_vel))
         assert torch.equal(env.get_observations()["actor"][:, -4:], relative_orientation(s)), \
             "the actor observes the q_diff the feedback reads (its newest frame's last 4 entries)"
+        assert torch.equal(env.get_observations()["actor"][:, -36:-33], s.base_ang_vel), "and the angular velocity"
     finally:
         env.close()
 

@@ -158,6 +158,8 @@ class TeacherCfg:
     feedback_gain: float = bounded(0.0, 0.0, 100.0)
     """k of the teacher's attitude feedback: it adds -k pinv(J) e to its bin's offset, e the attitude error the
     actor reads in q_diff and J the braced attitude's response to the offset, identified after the search (0: off)."""
+    feedback_damping_s: float = bounded(0.0, 0.0, 100.0)
+    """tau: the feedback corrects e + tau w, w the body angular velocity the actor observes (0: proportional only)."""
     feedback_starts: int = bounded(512, 1, 100_000)
     """Final-level starts on which J is identified (each under its offset and 3 perturbed copies of it)."""
     feedback_std: float = bounded(0.05, 0.0, 1.0, open_lo=True)
@@ -201,10 +203,12 @@ class TrainCfg:
 
         if self.task not in TASKS:
             raise ConfigError(f"config key 'task' = {self.task!r}; allowed values {sorted(TASKS)}")
-        if self.teacher.enabled and TASKS[self.task].target.mode != "start":
+        fixed = TASKS[self.task].target.mode != "start"
+        if self.teacher.enabled and fixed and (self.teacher.axes or self.teacher.feedback_gain == 0.0):
             raise ConfigError(
                 f"config key 'teacher.enabled' is true, but task {self.task!r} has a fixed target: the teacher's "
-                "table reads the start attitude from the target (task stabilize)"
+                "table reads the start attitude from the target (task stabilize); here it can only be the brace with "
+                "its feedback: teacher.axes=, (none) and teacher.feedback_gain > 0"
             )
         if self.runner.device != "cpu" and self.env.sim.backend == "rollout":
             raise ConfigError(
@@ -271,6 +275,7 @@ ADDED_KEYS = (
     "teacher.refine_rounds",
     "teacher.refine_starts",
     "teacher.feedback_gain",
+    "teacher.feedback_damping_s",
     "teacher.feedback_starts",
     "teacher.feedback_std",
 )

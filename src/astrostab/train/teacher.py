@@ -71,20 +71,29 @@ def attitude_error_vector(q_diff: torch.Tensor) -> torch.Tensor:
 
 class TiltTable:
     """The teacher: a brace offset (action space) per attitude bin, read from the episode's target attitude, plus
-    (where `feedback` is given, (26, 3)) a linear correction of the attitude error the actor observes in q_diff."""
+    (where `feedback` is given, (26, 3)) a linear correction of what the actor observes: the attitude error in
+    q_diff, with `damping` seconds of the body's angular velocity added so that the correction damps its turn."""
 
-    def __init__(self, offsets: torch.Tensor, bin_deg: float, max_deg: float, feedback: torch.Tensor | None = None):
-        self.offsets, self.bin_deg, self.max_deg, self.feedback = offsets, bin_deg, max_deg, feedback
+    def __init__(self, offsets: torch.Tensor, bin_deg: float, max_deg: float, feedback: torch.Tensor | None = None,
+                 damping: float = 0.0):
+        self.offsets, self.bin_deg, self.max_deg = offsets, bin_deg, max_deg
+        self.feedback, self.damping = feedback, damping
         self.nb = offsets.shape[0] // 3
 
-    def __call__(self, target_quat: torch.Tensor, q_diff: torch.Tensor | None = None) -> torch.Tensor:
+    def __call__(self, target_quat: torch.Tensor, q_diff: torch.Tensor | None = None,
+                 ang_vel: torch.Tensor | None = None) -> torch.Tensor:
         a = self.offsets[attitude_bin(target_quat, self.bin_deg, self.max_deg, self.nb)]
         if self.feedback is None or q_diff is None:
             return a
-        return (a + attitude_error_vector(q_diff) @ self.feedback.T).clamp(-1.0, 1.0)
+        e = attitude_error_vector(q_diff)
+        if ang_vel is not None and self.damping:
+            e = e + self.damping * ang_vel
+        return (a + e @ self.feedback.T).clamp(-1.0, 1.0)
 
     def act(self, s: MdpState) -> torch.Tensor:
-        return self(s.target_quat, relative_orientation(s) if self.feedback is not None else None)
+        if self.feedback is None:
+            return self(s.target_quat)
+        return self(s.target_quat, relative_orientation(s), s.base_ang_vel)
 
 
 def first_episodes(env: StabilizeEnv, actions: torch.Tensor | Callable[[dict], torch.Tensor]
@@ -446,6 +455,7 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
     table = search_table(cfg, run_dir / TABLE_FILE, seed + 1, log)
     if cfg.teacher.feedback_gain > 0.0:
         table.feedback = identify_feedback(cfg, table, run_dir / FEEDBACK_FILE, seed + 3, log)
+        table.damping = cfg.teacher.feedback_damping_s
     actor = build_actor(cfg)
     actor.load_state_dict({k: v.cpu() for k, v in payload["actor_state_dict"].items()})
     distill(cfg, actor, table, seed + 2, log)
