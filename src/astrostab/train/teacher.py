@@ -347,7 +347,8 @@ def identify_feedback(cfg: TrainCfg, table: TiltTable, path: Path, seed: int,
     """J = d(braced attitude error)/d(offset), (3, 26), by least squares over paired probes (each start under
     its bin's offset and under PROBES perturbed copies of it: the start's own error cancels), saved to `path`
     (a rerun reads it). The teacher's feedback is then -feedback_gain * pinv(J): a proportional correction of
-    the error through the posture directions that move the braced attitude."""
+    the error through the posture directions that move the braced attitude. J is the braced robot's, not the
+    task's: it is identified on `stabilize` starts (the error small, the response near linear) for every task."""
     tc = cfg.teacher
     if path.is_file():
         try:
@@ -359,7 +360,7 @@ def identify_feedback(cfg: TrainCfg, table: TiltTable, path: Path, seed: int,
             raise ValueError(f"teacher feedback {path}: jacobian of shape {tuple(jac.shape)}, need (3, {NUM_JOINTS})")
     else:
         n = tc.feedback_starts
-        env = StabilizeEnv(cfg.env, num_envs=n * (PROBES + 1), seed=seed, task=cfg.task)
+        env = StabilizeEnv(cfg.env, num_envs=n * (PROBES + 1), seed=seed, task="stabilize")
         env.curriculum.pin("final")
         q, v = _draw_pool(env, n)
         gen = torch.Generator().manual_seed(seed)
