@@ -13,7 +13,7 @@ import pytest
 
 @pytest.fixture(autouse=True, scope="session")
 def _no_teacher_stage():
-    """The cpu preset of `stabilize` runs the teacher stage (minutes) after PPO; tests of PPO, resume and the
+    """The cpu preset of every task runs the teacher stage (minutes) after PPO; tests of PPO, resume and the
     CLI, module-scoped fixtures included, stop at PPO's last iteration. Tests marked `teacher_stage` get the
     real stage back (below)."""
     from astrostab.train import teacher
