@@ -5,7 +5,10 @@ capsule's axes, away from the attitude it must hold. One brace offset per bin of
 rotated about one axis by a uniform angle, Section 3.5) wins most of them. The teacher finds that table by CEM
 over batched rollouts from given final-level starts (privileged: it reads the start attitude and replays starts),
 and DAgger regresses the paper's actor (15 frames of Table 1, which give the start attitude through the Euler
-angles and q_diff) on the teacher's action in the states the student itself visits.
+angles and q_diff) on the teacher's action in the states the student itself visits. A posture held open loop
+still settles a few degrees off the target on the steep starts (FB1), so the teacher also corrects the attitude
+error the actor observes, through the identified response of the braced attitude to the posture; with a fixed
+target (task reorient) that feedback on the brace is the whole teacher.
 """
 
 from __future__ import annotations
