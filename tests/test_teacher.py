@@ -19,7 +19,8 @@ TINY_STAGE = ["--set", "teacher.pool=32", "--set", "teacher.population=2", "--se
               "--set", "teacher.elite=1", "--set", "teacher.rounds=1", "--set", "teacher.axes=0,",
               "--set", "teacher.bin_deg=25", "--set", "teacher.validation_starts=2", "--set", "teacher.dagger_rounds=1",
               "--set", "teacher.dagger_envs=2", "--set", "teacher.dagger_steps=8", "--set", "teacher.refine_rounds=1",
-              "--set", "teacher.refine_starts=2"]
+              "--set", "teacher.refine_starts=2", "--set", "teacher.refine_below=0", "--set", "teacher.mirror=false",
+              "--set", "teacher.feedback_gain=0"]  # the shipped policy's config has all three on: minutes
 
 
 def _quat(axis: int, deg: float) -> torch.Tensor:
@@ -381,3 +382,26 @@ def test_identify_feedback_recovers_a_linear_response_from_paired_probes_and_reu
     monkeypatch.setattr(teacher, "_braced_error", lambda env, table, delta: (torch.zeros(160, 3), dead))
     with pytest.raises(ValueError, match=r"raise teacher\.feedback_starts"):
         teacher.identify_feedback(cfg, table, tmp_path / "none.npz", seed=1)
+
+
+@pytest.mark.teacher_stage
+def test_the_stage_teaches_with_the_identified_feedback_and_the_student_keeps_it(tmp_path, monkeypatch):
+    gain = torch.full((26, 3), 0.01)
+    seen = []
+
+    def identified(cfg, table, path, seed, log=print):
+        seen.append((path.name, cfg.teacher.feedback_gain))
+        return gain
+
+    monkeypatch.setattr(teacher, "identify_feedback", identified)
+    taught = []
+    real_distill = teacher.distill
+    monkeypatch.setattr(teacher, "distill", lambda cfg, actor, table, seed, log=print: (
+        taught.append((table.feedback, table.damping)), real_distill(cfg, actor, table, seed, log))[1])
+    run = tmp_path / "fb"
+    assert main(["distill", "--run-dir", str(run), *TINY_STAGE, "--set", "teacher.feedback_gain=2",
+                 "--set", "teacher.feedback_damping_s=0.4"]) == 0
+    assert seen == [(teacher.FEEDBACK_FILE, 2.0)]
+    assert taught[0][0] is gain and taught[0][1] == 0.4, "DAgger's labels come from the table with its feedback"
+    _, _, payload = load_policy(run / teacher.STUDENT_FILE)
+    assert torch.equal(payload["teacher_feedback"], gain)
