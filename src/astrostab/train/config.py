@@ -243,13 +243,12 @@ def cpu(task: str = "stabilize") -> TrainCfg:
     p.init_std, p.final_std, p.std_anneal_iterations = 0.3, 0.2, 200
     p.std_lin_vel_ratio, p.std_cap_scales_lr = 5.0, True
     p.actor_output_gain = 0.0
-    cfg.teacher.enabled, cfg.teacher.mirror = True, task == "stabilize"
-    if task != "stabilize":  # a fixed target: no table (it reads the start attitude), the brace and its feedback
-        cfg.teacher.axes, cfg.teacher.feedback_gain, cfg.teacher.feedback_damping_s = (), 6.0, 0.3  # FB1, R2
-        cfg.teacher.feedback_starts = 1024
+    t = cfg.teacher
+    t.enabled, t.feedback_damping_s = True, 0.3  # FB1
     if task == "stabilize":  # D2R: refinement +8 of 150; yaw bins lost to the brace (C4 did not search them)
-        cfg.teacher.refine_below, cfg.teacher.axes = 0.85, (0, 1)
-        cfg.teacher.feedback_gain, cfg.teacher.feedback_damping_s = 1.5, 0.3  # D6: 134 of 150 against D3's 126
+        t.mirror, t.refine_below, t.axes, t.feedback_gain = True, 0.85, (0, 1), 1.5  # D6: 134 of 150, D3 126
+    else:  # a fixed target: no table (it reads the start attitude), the brace and its feedback (R2)
+        t.axes, t.feedback_gain, t.feedback_starts = (), 6.0, 1024
     return cfg
 
 

@@ -335,10 +335,11 @@ def _braced_error(env: StabilizeEnv, table: TiltTable, delta: torch.Tensor) -> t
     env under its bin's offset plus its constant `delta`, from the env's held starts."""
     env.reset()
     s = env.state
+    actions = (table(s.target_quat) + delta).clamp(-1.0, 1.0)  # a held start's target stays through its resets
     alive = torch.ones(env.num_envs, dtype=torch.bool)
     acc = torch.zeros(env.num_envs, 3)
     for t in range(PROBE_STEPS):
-        _, _, dones, _ = env.step((table(s.target_quat) + delta).clamp(-1.0, 1.0))
+        _, _, dones, _ = env.step(actions)
         alive &= ~dones
         if t >= PROBE_STEPS - PROBE_WINDOW:
             acc += attitude_error_vector(relative_orientation(s))
