@@ -158,7 +158,8 @@ def _synthetic_search(monkeypatch, tmp_path, stop_after: int | None = None, mirr
     if mirror_target:
         target[1] = target[0][list(MIRROR_PERM)] * torch.tensor(MIRROR_SIGN)
 
-    def hold(env, q, v, actions):
+    def hold(env, q, v, actions, loop=None):
+        assert loop is None, "stabilize searches open loop"
         assert q.shape[0] == env.num_envs == 32, "every batch fills the search env (padded validation included)"
         b = teacher.attitude_bin(q[:, 3:7].float(), 25.0, 25.0, 2)
         fit = -((actions - target[b]) ** 2).sum(1)
@@ -256,8 +257,8 @@ def _wins_unless_bin_1_searched(wins):
     """Make bin 1's validation refuse its own CEM result (the brace is kept), as a bad search would."""
     calls = []
 
-    def patched(env, q, v, actions):
-        won = wins(env, q, v, actions)
+    def patched(env, q, v, actions, loop=None):
+        won = wins(env, q, v, actions, loop)
         calls.append(1)
         if len(calls) == 2:  # bin 1's validation: its offset loses
             won[: len(won) // 2] = False
@@ -297,12 +298,91 @@ def test_a_table_file_that_is_not_one_is_a_one_line_error(tmp_path):
         teacher.load_table(bad)
 
 
-def test_the_teacher_stage_refuses_a_table_for_a_task_with_a_fixed_target_but_takes_the_brace_with_feedback():
-    for bad in (["teacher.axes=0,", "teacher.feedback_gain=1"], ["teacher.axes=,", "teacher.feedback_gain=0"]):
-        with pytest.raises(ConfigError, match=r"teacher\.enabled"):
-            apply_overrides(cpu("reorient"), ["teacher.enabled=true", *bad])
+def test_a_fixed_target_task_takes_a_teacher_only_with_its_feedback_with_or_without_postures():
+    for axes in ("teacher.axes=0,", "teacher.axes=,"):
+        with pytest.raises(ConfigError, match=r"teacher\.enabled.*feedback_gain must be > 0"):
+            apply_overrides(cpu("reorient"), ["teacher.enabled=true", axes, "teacher.feedback_gain=0"])
     cfg = apply_overrides(cpu("reorient"), ["teacher.enabled=true", "teacher.axes=,", "teacher.feedback_gain=1"])
     assert cfg.teacher.axes == ()
+    cfg = apply_overrides(cpu("reorient"), ["teacher.enabled=true", "teacher.axes=0,1", "teacher.feedback_gain=1"])
+    assert cfg.teacher.axes == (0, 1)
+
+
+def test_the_env_keeps_each_episodes_start_attitude_and_a_start_table_reads_it():
+    for task in ("stabilize", "reorient"):
+        env = StabilizeEnv(cpu(task).env, num_envs=3, seed=2, task=task)
+        try:
+            env.curriculum.pin("final")
+            env.reset()
+            q = torch.as_tensor(env.sim.qpos[:, 3:7], dtype=torch.float32)
+            assert torch.allclose(env.start_quat, q / q.norm(dim=1, keepdim=True), atol=1e-6), task
+            for _ in range(5):
+                env.step(torch.zeros(3, 26))
+            assert torch.allclose(env.start_quat, q / q.norm(dim=1, keepdim=True), atol=1e-6), "held, not tracked"
+            s = env.state
+            if task == "reorient":  # the target is upright: only start_quat tells the bins apart
+                assert torch.allclose(s.target_quat, torch.tensor([1.0, 0, 0, 0]).expand(3, 4))
+            offsets = torch.arange(30.0)[:, None].expand(30, 26)
+            table = teacher.TiltTable(offsets, 5.0, 25.0, by_start=True)
+            bins = teacher.attitude_bin(env.start_quat, 5.0, 25.0, 10)
+            assert torch.equal(table.act(s, env.start_quat)[:, 0], bins.float())
+        finally:
+            env.close()
+
+
+def test_a_closed_loop_search_rolls_out_its_offsets_with_the_feedback_of_the_state():
+    cfg = cpu("reorient")
+    env = StabilizeEnv(cfg.env, num_envs=2, seed=4, task="reorient")
+    try:
+        env.curriculum.pin("final")
+        env.reset()
+        from astrostab.env.observations import relative_orientation
+
+        a = torch.full((2, 26), 0.2)
+        assert teacher._closed_loop(env, a, None) is a, "no loop: the constant actions themselves"
+        gain = torch.zeros(26, 3)
+        gain[3, 1] = 4.0
+        policy = teacher._closed_loop(env, a, (gain, 0.5))
+        s = env.state
+        want = (a + (teacher.attitude_error_vector(relative_orientation(s)) + 0.5 * s.base_ang_vel) @ gain.T)
+        assert torch.equal(policy(None), want.clamp(-1.0, 1.0)) and not torch.equal(policy(None), a)
+        q, v = torch.as_tensor(env.sim.qpos).clone(), torch.as_tensor(env.sim.qvel).clone()
+        open_loop = teacher._run(env, q, v, a)
+        closed = teacher._run(env, q, v, a, (gain, 0.5))
+        assert torch.equal(teacher._run(env, q, v, a, (torch.zeros(26, 3), 0.5))[1], open_loop[1]), "zero gain"
+        assert not torch.equal(closed[1], open_loop[1]), "the feedback changes the rollouts a candidate is judged by"
+    finally:
+        env.close()
+
+
+@pytest.mark.teacher_stage
+def test_a_fixed_target_stage_identifies_the_feedback_first_and_searches_start_postures_under_it(
+        tmp_path, monkeypatch):
+    gain, order, taught = torch.full((26, 3), 0.01), [], []
+
+    def identified(cfg, table, path, seed, log=print):
+        order.append("identify")
+        assert torch.equal(table.offsets, torch.zeros_like(table.offsets)), "identified under the brace"
+        return gain
+
+    real_search = teacher.search_table
+
+    def searched(cfg, path, seed, log=print, loop=None):
+        order.append("search")
+        assert loop is not None and loop[0] is gain and loop[1] == 0.4
+        return real_search(cfg, path, seed, log, loop)
+
+    monkeypatch.setattr(teacher, "identify_feedback", identified)
+    monkeypatch.setattr(teacher, "search_table", searched)
+    real_distill = teacher.distill
+    monkeypatch.setattr(teacher, "distill", lambda cfg, actor, table, seed, log=print: (
+        taught.append(table), real_distill(cfg, actor, table, seed, log))[1])
+    run = tmp_path / "reo"
+    assert main(["distill", "--task", "reorient", "--run-dir", str(run), *TINY_STAGE, "--set", "teacher.enabled=true",
+                 "--set", "teacher.feedback_gain=2", "--set", "teacher.feedback_damping_s=0.4"]) == 0
+    assert order == ["identify", "search"]
+    assert taught[0].by_start and taught[0].feedback is gain, "DAgger labels: the start's posture plus the feedback"
+    assert (run / teacher.TABLE_FILE).is_file()
 
 
 @pytest.mark.teacher_stage

@@ -142,6 +142,7 @@ class StabilizeEnv(BatchedEnv):
         self._targets_buf = self.joint_nominal.expand(n, -1).clone()  # filtered targets (actions.target_filter)
         self.episode_sums = torch.zeros(len(rew.ALL_TERMS) + 1, n, device=dev)  # Table 2 rows + terminal
         self.stable_steps = torch.zeros(n, dtype=torch.long, device=dev)
+        self.start_quat = torch.zeros(n, 4, device=dev)  # each episode's start attitude (a teacher reads it)
         self._ang_window = torch.zeros(n, self.dwell_steps, device=dev)  # ||w|| over the dwell window
         self.reason = torch.zeros(n, dtype=torch.long, device=dev)  # index into REASONS, valid where done
         self.success_history: deque[bool] = deque(maxlen=SUCCESS_WINDOW)
@@ -365,9 +366,10 @@ class StabilizeEnv(BatchedEnv):
         self.sim.set_state(ids_np, qpos.numpy(), qvel.numpy(), sens)
         self.cohort.started(ids)
         s = self.state
+        quat = qpos[:, 3:7].to(self.device, torch.float32)  # the sampler's starts are on the CPU
+        self.start_quat[ids] = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True)
         if self._target_from_start:  # hold the attitude the episode starts in
-            quat = qpos[:, 3:7].to(self.device, torch.float32)  # the sampler's starts are on the CPU
-            s.target_quat[ids] = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True)
+            s.target_quat[ids] = self.start_quat[ids]
         for t in (s.actions, s.last_actions, s.last_last_actions):
             t[ids] = 0.0
         s.joint_vel_prev[ids] = torch.as_tensor(qvel[:, 6:], dtype=torch.float32, device=self.device)

@@ -204,11 +204,11 @@ class TrainCfg:
         if self.task not in TASKS:
             raise ConfigError(f"config key 'task' = {self.task!r}; allowed values {sorted(TASKS)}")
         fixed = TASKS[self.task].target.mode != "start"
-        if self.teacher.enabled and fixed and (self.teacher.axes or self.teacher.feedback_gain == 0.0):
+        if self.teacher.enabled and fixed and self.teacher.feedback_gain == 0.0:
             raise ConfigError(
-                f"config key 'teacher.enabled' is true, but task {self.task!r} has a fixed target: the teacher's "
-                "table reads the start attitude from the target (task stabilize); here it can only be the brace with "
-                "its feedback: teacher.axes=, (none) and teacher.feedback_gain > 0"
+                f"config key 'teacher.enabled' is true, but task {self.task!r} has a fixed target: its teacher is "
+                "the feedback toward that target (with postures per start bin searched under it where teacher.axes "
+                "names axes), so teacher.feedback_gain must be > 0"
             )
         if self.runner.device != "cpu" and self.env.sim.backend == "rollout":
             raise ConfigError(

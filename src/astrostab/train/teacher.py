@@ -78,9 +78,10 @@ class TiltTable:
     q_diff, with `damping` seconds of the body's angular velocity added so that the correction damps its turn."""
 
     def __init__(self, offsets: torch.Tensor, bin_deg: float, max_deg: float, feedback: torch.Tensor | None = None,
-                 damping: float = 0.0):
+                 damping: float = 0.0, by_start: bool = False):
         self.offsets, self.bin_deg, self.max_deg = offsets, bin_deg, max_deg
         self.feedback, self.damping = feedback, damping
+        self.by_start = by_start  # a fixed-target task: the bin is the start's attitude, not the target's
         self.nb = offsets.shape[0] // 3
 
     def __call__(self, target_quat: torch.Tensor, q_diff: torch.Tensor | None = None,
@@ -93,10 +94,25 @@ class TiltTable:
             e = e + self.damping * ang_vel
         return (a + e @ self.feedback.T).clamp(-1.0, 1.0)
 
-    def act(self, s: MdpState) -> torch.Tensor:
+    def act(self, s: MdpState, start_quat: torch.Tensor | None = None) -> torch.Tensor:
+        key = start_quat if self.by_start else s.target_quat
         if self.feedback is None:
-            return self(s.target_quat)
-        return self(s.target_quat, relative_orientation(s), s.base_ang_vel)
+            return self(key)
+        return self(key, relative_orientation(s), s.base_ang_vel)
+
+
+Loop = tuple[torch.Tensor, float]
+"""(feedback (26, 3), damping s): the teacher's attitude feedback, added to a search's constant actions."""
+
+
+def _closed_loop(env: StabilizeEnv, actions: torch.Tensor, loop: Loop | None):
+    """The constant `actions`, or (where `loop` is given) a policy: those actions plus the feedback of the state."""
+    if loop is None:
+        return actions
+    feedback, damping = loop
+    s = env.state
+    return lambda obs: (actions + (attitude_error_vector(relative_orientation(s)) + damping * s.base_ang_vel)
+                        @ feedback.T).clamp(-1.0, 1.0)
 
 
 def first_episodes(env: StabilizeEnv, actions: torch.Tensor | Callable[[dict], torch.Tensor]
@@ -140,9 +156,9 @@ def _draw_pool(env: StabilizeEnv, n: int) -> tuple[torch.Tensor, torch.Tensor]:
     return torch.cat(qs)[:n], torch.cat(vs)[:n]
 
 
-def _hold(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor):
+def _hold(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor, loop: Loop | None = None):
     env.hold_starts(q, v)
-    return first_episodes(env, actions)
+    return first_episodes(env, _closed_loop(env, actions, loop))
 
 
 class SavedTable(NamedTuple):
@@ -183,7 +199,7 @@ def _split(pool_bin: torch.Tensor, b: int, seed: int, cap: int) -> tuple[torch.G
     return gen, idx[:m], idx[m:]
 
 
-def _run(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor
+def _run(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor, loop: Loop | None = None
          ) -> tuple[torch.Tensor, torch.Tensor]:
     """(won, fitness) of any number of (start, constant action) pairs, in batches that fill the env."""
     k, won, fit = env.num_envs, [], []
@@ -191,18 +207,19 @@ def _run(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Ten
         qq, vv, aa = q[s : s + k], v[s : s + k], actions[s : s + k]
         pad = k - len(qq)
         w, f = _hold(env, torch.cat([qq, qq[:1].expand(pad, -1)]), torch.cat([vv, vv[:1].expand(pad, -1)]),
-                     torch.cat([aa, aa[:1].expand(pad, -1)]))
+                     torch.cat([aa, aa[:1].expand(pad, -1)]), loop)
         won.append(w[: len(qq)])
         fit.append(f[: len(qq)])
     return torch.cat(won), torch.cat(fit)
 
 
-def _wins(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-    return _run(env, q, v, actions)[0]
+def _wins(env: StabilizeEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor,
+          loop: Loop | None = None) -> torch.Tensor:
+    return _run(env, q, v, actions, loop)[0]
 
 
 def _cem(env: StabilizeEnv, pool: tuple[torch.Tensor, torch.Tensor], idx: torch.Tensor, mean: torch.Tensor,
-         tc: TeacherCfg, rounds: int, per: int, gen: torch.Generator) -> torch.Tensor:
+         tc: TeacherCfg, rounds: int, per: int, gen: torch.Generator, loop: Loop | None = None) -> torch.Tensor:
     """CEM over one constant offset: each round holds `population` candidates on the same `per` starts of idx."""
     pop = tc.population
     std = torch.full_like(mean, tc.init_std)
@@ -211,7 +228,7 @@ def _cem(env: StabilizeEnv, pool: tuple[torch.Tensor, torch.Tensor], idx: torch.
         cand[0] = mean
         starts = idx[torch.randint(len(idx), (per,), generator=gen)]
         _, fit = _run(env, pool[0][starts].repeat(pop, 1), pool[1][starts].repeat(pop, 1),
-                      cand.repeat_interleave(per, 0))
+                      cand.repeat_interleave(per, 0), loop)
         elite = cand[fit.view(pop, per).mean(1).argsort(descending=True)[: tc.elite]]
         spread = elite.std(0) if len(elite) > 1 else torch.zeros_like(mean)
         mean, std = elite.mean(0), spread.clamp_min(tc.min_std)
@@ -219,7 +236,8 @@ def _cem(env: StabilizeEnv, pool: tuple[torch.Tensor, torch.Tensor], idx: torch.
 
 
 def _mirror_pass(env: StabilizeEnv, offsets: torch.Tensor, pool: tuple[torch.Tensor, torch.Tensor],
-                 held: dict[int, torch.Tensor], nb: int, log: Callable[[str], None]) -> torch.Tensor:
+                 held: dict[int, torch.Tensor], nb: int, log: Callable[[str], None], loop: Loop | None = None
+                 ) -> torch.Tensor:
     """Each roll or yaw bin also tries the mirror image of its partner bin's offset on its own held-out starts and
     keeps it if it wins more of them (a search is noisy; the robot and the capsule are mirror-symmetric)."""
     out = offsets.clone()
@@ -234,7 +252,7 @@ def _mirror_pass(env: StabilizeEnv, offsets: torch.Tensor, pool: tuple[torch.Ten
                 continue
             cand = torch.stack([offsets[x], offsets[y][perm] * sign]).repeat_interleave(m, 0)
             q, v = pool[0][held[x]].repeat(2, 1), pool[1][held[x]].repeat(2, 1)
-            own, mirrored = _wins(env, q, v, cand).view(2, m).sum(1).tolist()
+            own, mirrored = _wins(env, q, v, cand, loop).view(2, m).sum(1).tolist()
             if mirrored > own:
                 out[x] = cand[-1]
             log(f"teacher: bin {x} held-out starts: own offset {own}/{m}, mirror of bin {y} {mirrored}/{m}"
@@ -242,10 +260,11 @@ def _mirror_pass(env: StabilizeEnv, offsets: torch.Tensor, pool: tuple[torch.Ten
     return out
 
 
-def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None] = print) -> TiltTable:
-    """CEM per attitude bin, each bin's result saved to `path` as it finishes, then the mirror pass (a rerun
-    continues from the file and gives the table an uninterrupted run would: every bin draws from its own
-    generator)."""
+def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None] = print,
+                 loop: Loop | None = None) -> TiltTable:
+    """CEM per attitude bin of the start, each bin's result saved to `path` as it finishes, then the mirror pass (a
+    rerun continues from the file and gives the table an uninterrupted run would: every bin draws from its own
+    generator). With `loop`, every rollout runs the candidate offset with the teacher's feedback on top."""
     tc = cfg.teacher
     max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))  # the final level's range (Table 5)
     nb = bins_per_axis(tc, max_deg)
@@ -286,11 +305,11 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
         if len(idx) == 0:
             done.append(b)
             continue
-        mean = _cem(env, pool, idx, torch.zeros(env.num_actions), tc, tc.rounds, tc.starts_per_candidate, gen)
+        mean = _cem(env, pool, idx, torch.zeros(env.num_actions), tc, tc.rounds, tc.starts_per_candidate, gen, loop)
         kept, note = mean, ""
         if m:  # the offset must beat the brace on the held-out starts of the bin, else the brace
             acts = torch.cat([mean.expand(m, -1), torch.zeros(m, env.num_actions)])
-            won = _wins(env, pool_q[held_out].repeat(2, 1), pool_v[held_out].repeat(2, 1), acts)
+            won = _wins(env, pool_q[held_out].repeat(2, 1), pool_v[held_out].repeat(2, 1), acts, loop)
             table_wins, brace_wins = int(won[:m].sum()), int(won[m:].sum())
             if table_wins <= brace_wins:
                 kept = torch.zeros_like(mean)
@@ -304,7 +323,8 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
     unknown = [b for b in refine if held_wins[b] < 0 and len(splits[b][1])]
     if unknown:  # a table searched before the wins were recorded: count them, all bins in one go
         h = torch.cat([splits[b][1] for b in unknown])
-        won = _wins(env, pool_q[h], pool_v[h], torch.cat([searched[b].expand(len(splits[b][1]), -1) for b in unknown]))
+        won = _wins(env, pool_q[h], pool_v[h], torch.cat([searched[b].expand(len(splits[b][1]), -1) for b in unknown]),
+                     loop)
         for b, w in zip(unknown, won.split([len(splits[b][1]) for b in unknown]), strict=True):
             held_wins[b] = int(w.sum())
     for b in refine:  # a second, larger CEM where the searched offset wins too few held-out starts
@@ -312,8 +332,8 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
         m = len(held_out)
         if m and len(idx) and held_wins[b] < tc.refine_below * m:
             gen = torch.Generator().manual_seed(seed * 1009 + b + 1_000_003)
-            mean = _cem(env, pool, idx, searched[b].clone(), tc, tc.refine_rounds, tc.refine_starts, gen)
-            wins = int(_wins(env, pool_q[held_out], pool_v[held_out], mean.expand(m, -1)).sum())
+            mean = _cem(env, pool, idx, searched[b].clone(), tc, tc.refine_rounds, tc.refine_starts, gen, loop)
+            wins = int(_wins(env, pool_q[held_out], pool_v[held_out], mean.expand(m, -1), loop).sum())
             log(f"teacher: bin {b} refined; held-out starts: refined {wins}/{m}, searched {int(held_wins[b])}/{m}"
                 + (" (kept)" if wins > held_wins[b] else "") + f"; {time.time() - t0:.0f} s")
             if wins > held_wins[b]:
@@ -323,7 +343,7 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
     offsets = searched
     if mirror:  # always from the searched offsets, so a rerun of the pass gives the same table
         held = {b: splits[b][1] for b in done}
-        offsets = _mirror_pass(env, searched, pool, held, nb, log)
+        offsets = _mirror_pass(env, searched, pool, held, nb, log, loop)
         save(offsets, True)
     env.close()
     return TiltTable(offsets, tc.bin_deg, max_deg)
@@ -404,7 +424,7 @@ def _collect(env: StabilizeEnv, actor: MLPModel, teacher: TiltTable, tc: Teacher
     n, row, wins, ends = env.num_envs, 0, 0, 0
     for t in range(tc.dagger_steps):
         keep = t % tc.sample_every == 0
-        label = teacher.act(env.state) if keep or use_teacher else None
+        label = teacher.act(env.state, env.start_quat) if keep or use_teacher else None
         if keep:
             xs[row : row + n], ys[row : row + n] = obs["actor"], label
             row += n
@@ -452,15 +472,22 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
     the payload with the student's weights and the teacher's table."""
     from astrostab.config import to_dict
     from astrostab.eval.policy import build_actor
+    from astrostab.tasks import TASKS
 
     trained = to_dict(cfg)  # what the student's file records; TrainCfg.check refuses a fixed-target task
     cfg = copy.deepcopy(cfg)  # the teacher's batched rollouts run on native MuJoCo threads, whatever PPO ran on
     cfg.env.sim.backend, cfg.runner.device = "rollout", "cpu"
-    seed = cfg.runner.seed
-    table = search_table(cfg, run_dir / TABLE_FILE, seed + 1, log)
-    if cfg.teacher.feedback_gain > 0.0:
-        table.feedback = identify_feedback(cfg, table, run_dir / FEEDBACK_FILE, seed + 3, log)
-        table.damping = cfg.teacher.feedback_damping_s
+    seed, tc = cfg.runner.seed, cfg.teacher
+    if TASKS[cfg.task].target.mode != "start" and tc.axes:  # the feedback first, then postures searched with it
+        brace = TiltTable(torch.zeros(3, NUM_JOINTS), tc.bin_deg, tc.bin_deg / 2)  # one bin per axis, all zero
+        feedback = identify_feedback(cfg, brace, run_dir / FEEDBACK_FILE, seed + 3, log)
+        table = search_table(cfg, run_dir / TABLE_FILE, seed + 1, log, loop=(feedback, tc.feedback_damping_s))
+        table.feedback, table.damping, table.by_start = feedback, tc.feedback_damping_s, True
+    else:
+        table = search_table(cfg, run_dir / TABLE_FILE, seed + 1, log)
+        if tc.feedback_gain > 0.0:
+            table.feedback = identify_feedback(cfg, table, run_dir / FEEDBACK_FILE, seed + 3, log)
+            table.damping = tc.feedback_damping_s
     actor = build_actor(cfg)
     actor.load_state_dict({k: v.cpu() for k, v in payload["actor_state_dict"].items()})
     distill(cfg, actor, table, seed + 2, log)
