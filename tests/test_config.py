@@ -364,7 +364,8 @@ def test_cpu_recipe_is_the_paper_plus_the_documented_differences():
     for task in ("stabilize", "reorient"):
         table = ["teacher.enabled=true", "teacher.mirror=true", "teacher.refine_below=0.85", "teacher.axes=0,1",
                  "teacher.feedback_gain=1.5", "teacher.feedback_damping_s=0.3"]  # the table reads the target
-        brace = ["teacher.enabled=true", "teacher.axes=,", "teacher.feedback_gain=6", "teacher.feedback_damping_s=0.3",
-                 "teacher.feedback_starts=1024"]  # a fixed target: the brace and its feedback
-        own = differences + (table if task == "stabilize" else brace)
+        start = ["teacher.enabled=true", "teacher.mirror=true", "teacher.refine_below=0.85", "teacher.axes=0,1",
+                 "teacher.feedback_gain=6", "teacher.feedback_damping_s=0.3",
+                 "teacher.feedback_starts=1024"]  # a fixed target: the feedback, then a table of the start's bins
+        own = differences + (table if task == "stabilize" else start)
         assert to_dict(validate(cpu(task))) == to_dict(apply_overrides(paper(task), own))

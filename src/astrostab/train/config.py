@@ -245,10 +245,12 @@ def cpu(task: str = "stabilize") -> TrainCfg:
     p.actor_output_gain = 0.0
     t = cfg.teacher
     t.enabled, t.feedback_damping_s = True, 0.3  # FB1
-    if task == "stabilize":  # D2R: refinement +8 of 150; yaw bins lost to the brace (C4 did not search them)
-        t.mirror, t.refine_below, t.axes, t.feedback_gain = True, 0.85, (0, 1), 1.5  # D6: 134 of 150, D3 126
-    else:  # a fixed target: no table (it reads the start attitude), the brace and its feedback (R2)
-        t.axes, t.feedback_gain, t.feedback_starts = (), 6.0, 1024
+    # D2R: refinement +8 of 150; yaw bins lost to the brace (C4 did not search them)
+    t.mirror, t.refine_below, t.axes = True, 0.85, (0, 1)
+    if task == "stabilize":
+        t.feedback_gain = 1.5  # D6: 134 of 150, D3 126
+    else:  # a fixed target: the feedback first, then postures per start bin searched with it (R4)
+        t.feedback_gain, t.feedback_starts = 6.0, 1024  # R2
     return cfg
 
 
