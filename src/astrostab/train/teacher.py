@@ -7,8 +7,9 @@ over batched rollouts from given final-level starts (privileged: it reads the st
 and DAgger regresses the paper's actor (15 frames of Table 1, which give the start attitude through the Euler
 angles and q_diff) on the teacher's action in the states the student itself visits. A posture held open loop
 still settles a few degrees off the target on the steep starts (FB1), so the teacher also corrects the attitude
-error the actor observes, through the identified response of the braced attitude to the posture; with a fixed
-target (task reorient) that feedback on the brace is the whole teacher.
+error the actor observes, through the identified response of the braced attitude to the posture. With a fixed
+target (task reorient) the feedback comes first and the postures, read from the start attitude, are searched
+with it in the loop (R4).
 """
 
 from __future__ import annotations
@@ -72,10 +73,20 @@ def attitude_error_vector(q_diff: torch.Tensor) -> torch.Tensor:
     return 2.0 * q_diff[:, 1:] * torch.where(q_diff[:, :1] < 0, -1.0, 1.0)
 
 
+def feedback_action(base: torch.Tensor, q_diff: torch.Tensor, feedback: torch.Tensor,
+                    ang_vel: torch.Tensor | None = None, damping: float = 0.0) -> torch.Tensor:
+    """`base` plus the linear correction of the observed attitude error and `damping` s of body rate, clamped."""
+    e = attitude_error_vector(q_diff)
+    if ang_vel is not None and damping:
+        e = e + damping * ang_vel
+    return (base + e @ feedback.T).clamp(-1.0, 1.0)
+
+
 class TiltTable:
-    """The teacher: a brace offset (action space) per attitude bin, read from the episode's target attitude, plus
-    (where `feedback` is given, (26, 3)) a linear correction of what the actor observes: the attitude error in
-    q_diff, with `damping` seconds of the body's angular velocity added so that the correction damps its turn."""
+    """The teacher: a brace offset (action space) per attitude bin, read from the episode's target attitude (or,
+    `by_start`, its start attitude), plus (where `feedback` is given, (26, 3)) a linear correction of what the actor
+    observes: the attitude error in q_diff, with `damping` seconds of the body's angular velocity added so that the
+    correction damps its turn."""
 
     def __init__(self, offsets: torch.Tensor, bin_deg: float, max_deg: float, feedback: torch.Tensor | None = None,
                  damping: float = 0.0, by_start: bool = False):
@@ -89,10 +100,7 @@ class TiltTable:
         a = self.offsets[attitude_bin(target_quat, self.bin_deg, self.max_deg, self.nb)]
         if self.feedback is None or q_diff is None:
             return a
-        e = attitude_error_vector(q_diff)
-        if ang_vel is not None and self.damping:
-            e = e + self.damping * ang_vel
-        return (a + e @ self.feedback.T).clamp(-1.0, 1.0)
+        return feedback_action(a, q_diff, self.feedback, ang_vel, self.damping)
 
     def act(self, s: MdpState, start_quat: torch.Tensor | None = None) -> torch.Tensor:
         key = start_quat if self.by_start else s.target_quat
@@ -111,8 +119,7 @@ def _closed_loop(env: StabilizeEnv, actions: torch.Tensor, loop: Loop | None):
         return actions
     feedback, damping = loop
     s = env.state
-    return lambda obs: (actions + (attitude_error_vector(relative_orientation(s)) + damping * s.base_ang_vel)
-                        @ feedback.T).clamp(-1.0, 1.0)
+    return lambda obs: feedback_action(actions, relative_orientation(s), feedback, s.base_ang_vel, damping)
 
 
 def first_episodes(env: StabilizeEnv, actions: torch.Tensor | Callable[[dict], torch.Tensor]
@@ -474,7 +481,7 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
     from astrostab.eval.policy import build_actor
     from astrostab.tasks import TASKS
 
-    trained = to_dict(cfg)  # what the student's file records; TrainCfg.check refuses a fixed-target task
+    trained = to_dict(cfg)  # what the student's file records: the config as trained, before the switch below
     cfg = copy.deepcopy(cfg)  # the teacher's batched rollouts run on native MuJoCo threads, whatever PPO ran on
     cfg.env.sim.backend, cfg.runner.device = "rollout", "cpu"
     seed, tc = cfg.runner.seed, cfg.teacher
