@@ -250,6 +250,43 @@ def test_refinement_searches_a_weak_bin_again_from_its_offset_and_resumes_exactl
     assert torch.equal(teacher.search_table(cfg, path2, seed=3, log=lambda m: None).offsets, table)
 
 
+def test_the_loop_refinement_searches_a_weak_bin_again_with_the_feedback_and_resumes_exactly(monkeypatch, tmp_path):
+    """An open-loop table whose bin 0 holds the brace, far from the offset that wins there with the feedback on:
+    the refinement, every rollout closed loop, finds it; bin 1 (the brace wins) is left alone; a kill resumes."""
+    cfg, _, _, _ = _synthetic_search(monkeypatch, tmp_path)
+    cfg = apply_overrides(cfg, ["teacher.refine_below=0.9", "teacher.refine_rounds=40", "teacher.refine_starts=1"])
+    fb = torch.zeros(26, 3)
+    target = torch.zeros(6, 26)
+    target[0] = 0.3
+
+    def hold(env, q, v, actions, loop=None):
+        assert loop is not None and loop[0] is fb and loop[1] == 0.3, "every rollout runs with the feedback"
+        b = teacher.attitude_bin(q[:, 3:7].float(), 25.0, 25.0, 2)
+        fit = -((actions - target[b]) ** 2).sum(1)
+        return fit > -0.5, fit
+
+    monkeypatch.setattr(teacher, "_hold", hold)
+    table = teacher.TiltTable(torch.zeros(6, 26), 25.0, 25.0, feedback=fb, damping=0.3)
+    seen = []
+    path = tmp_path / teacher.LOOP_FILE
+    out = teacher.refine_in_loop(cfg, table, path, seed=3, log=seen.append)
+    assert len(seen) == 1 and "bin 0 refined in the loop; held-out starts: refined 4/4, table 0/4 (kept)" in seen[0]
+    assert float((out[0] - 0.3).abs().max()) < 0.15, out[0]
+    assert torch.equal(out[1:], torch.zeros(5, 26)) and torch.equal(table.offsets, torch.zeros(6, 26))
+    seen.clear()
+    assert torch.equal(teacher.refine_in_loop(cfg, table, path, seed=3, log=seen.append), out) and not seen
+
+    killed = tmp_path / "killed"
+    killed.mkdir()
+
+    def stop(msg):
+        raise KeyboardInterrupt  # killed as bin 0's result is logged, before it is saved
+
+    with pytest.raises(KeyboardInterrupt):
+        teacher.refine_in_loop(cfg, table, killed / teacher.LOOP_FILE, seed=3, log=stop)
+    assert torch.equal(teacher.refine_in_loop(cfg, table, killed / teacher.LOOP_FILE, seed=3, log=lambda m: None), out)
+
+
 _plain_wins = teacher._wins
 
 

@@ -160,6 +160,9 @@ class TeacherCfg:
     actor reads in q_diff and J the braced attitude's response to the offset, identified after the search (0: off)."""
     feedback_damping_s: float = bounded(0.0, 0.0, 100.0)
     """tau: the feedback corrects e + tau w, w the body angular velocity the actor observes (0: proportional only)."""
+    loop_refine: bool = False
+    """With the feedback on a table searched open loop (task stabilize): after J, each bin whose offset plus the
+    feedback wins less than `refine_below` of its held-out starts is searched again with the feedback in the loop."""
     feedback_starts: int = bounded(512, 1, 100_000)
     """Final-level starts on which J is identified (each under its offset and 3 perturbed copies of it)."""
     feedback_std: float = bounded(0.05, 0.0, 1.0, open_lo=True)
@@ -283,6 +286,7 @@ ADDED_KEYS = (
     "teacher.feedback_damping_s",
     "teacher.feedback_starts",
     "teacher.feedback_std",
+    "teacher.loop_refine",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 

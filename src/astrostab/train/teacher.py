@@ -37,6 +37,7 @@ from astrostab.train.config import TeacherCfg, TrainCfg
 SUCCESS = REASONS.index("success")
 TABLE_FILE = "teacher_table.npz"
 FEEDBACK_FILE = "teacher_feedback.npz"
+LOOP_FILE = "teacher_table_loop.npz"
 STUDENT_FILE = "model_student.pt"
 PROBES = 3  # perturbed copies of each identification start, beside its unperturbed one
 PROBE_STEPS = 300  # steps of an identification rollout: braced by then (first contacts at 20-40 steps)
@@ -356,6 +357,66 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
     return TiltTable(offsets, tc.bin_deg, max_deg)
 
 
+def refine_in_loop(cfg: TrainCfg, table: TiltTable, path: Path, seed: int, log: Callable[[str], None] = print
+                   ) -> torch.Tensor:
+    """The open-loop table's weak bins searched again with its feedback in every rollout, on the search's own pool
+    and splits (`seed` is the search's), each bin saved to `path` as it finishes (a rerun continues from it)."""
+    tc = cfg.teacher
+    loop: Loop = (table.feedback, table.damping)
+    nb = table.nb
+    todo = [a * nb + i for a in tc.axes for i in range(nb)]
+    offsets, done = table.offsets.clone(), []
+    held_wins = torch.full((3 * nb,), -1, dtype=torch.long)
+    if path.is_file():
+        try:
+            with np.load(path) as saved:
+                offsets, done = torch.from_numpy(saved["offsets"]).float(), [int(b) for b in saved["done"]]
+                held_wins = torch.from_numpy(saved["held_wins"]).long()
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+            raise ValueError(f"teacher table {path}: not a {LOOP_FILE} ({type(e).__name__}: {e})") from None
+        if offsets.shape != table.offsets.shape:
+            raise ValueError(f"teacher table {path}: offsets of shape {tuple(offsets.shape)}, the table has "
+                             f"{tuple(table.offsets.shape)}")
+    if all(b in done for b in todo):
+        return offsets
+
+    def save() -> None:
+        atomic_write(path, lambda f: np.savez(f, offsets=offsets.numpy(), done=np.array(sorted(done), dtype=np.int64),
+                                              held_wins=held_wins.numpy()))
+
+    env = StabilizeEnv(cfg.env, num_envs=tc.population * tc.starts_per_candidate, seed=seed, task=cfg.task)
+    env.curriculum.pin("final")
+    pool = pool_q, pool_v = _draw_pool(env, tc.pool)
+    pool_bin = attitude_bin(pool_q[:, 3:7].float(), tc.bin_deg, table.max_deg, nb)
+    cap = min(tc.validation_starts, env.num_envs // 2)
+    splits = {b: _split(pool_bin, b, seed, cap) for b in todo}
+    done += [b for b in todo if b not in done and not (len(splits[b][1]) and len(splits[b][2]))]  # nothing to do
+    todo = [b for b in todo if b not in done]
+    if todo and bool((held_wins[todo] < 0).any()):  # the table's wins with the feedback on, all bins in one go
+        h = torch.cat([splits[b][1] for b in todo])
+        won = _wins(env, pool_q[h], pool_v[h], torch.cat([offsets[b].expand(len(splits[b][1]), -1) for b in todo]),
+                    loop)
+        for b, w in zip(todo, won.split([len(splits[b][1]) for b in todo]), strict=True):
+            held_wins[b] = int(w.sum())
+        save()
+    t0 = time.time()
+    for b in todo:
+        _, held_out, idx = splits[b]
+        m = len(held_out)
+        if held_wins[b] < tc.refine_below * m:
+            gen = torch.Generator().manual_seed(seed * 1009 + b + 2_000_003)
+            mean = _cem(env, pool, idx, offsets[b].clone(), tc, tc.refine_rounds, tc.refine_starts, gen, loop)
+            wins = int(_wins(env, pool_q[held_out], pool_v[held_out], mean.expand(m, -1), loop).sum())
+            log(f"teacher: bin {b} refined in the loop; held-out starts: refined {wins}/{m}, table "
+                f"{int(held_wins[b])}/{m}" + (" (kept)" if wins > held_wins[b] else "") + f"; {time.time() - t0:.0f} s")
+            if wins > held_wins[b]:
+                offsets[b], held_wins[b] = mean, wins
+        done.append(b)
+        save()
+    env.close()
+    return offsets
+
+
 @torch.no_grad()
 def _braced_error(env: StabilizeEnv, table: TiltTable, delta: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """(mean attitude error vector over the last PROBE_WINDOW of PROBE_STEPS steps, still running then) of each
@@ -495,6 +556,8 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
         if tc.feedback_gain > 0.0:
             table.feedback = identify_feedback(cfg, table, run_dir / FEEDBACK_FILE, seed + 3, log)
             table.damping = tc.feedback_damping_s
+            if tc.loop_refine:
+                table.offsets = refine_in_loop(cfg, table, run_dir / LOOP_FILE, seed + 1, log)
     actor = build_actor(cfg)
     actor.load_state_dict({k: v.cpu() for k, v in payload["actor_state_dict"].items()})
     distill(cfg, actor, table, seed + 2, log)
