@@ -363,7 +363,8 @@ def test_cpu_recipe_is_the_paper_plus_the_documented_differences():
     ]
     for task in ("stabilize", "reorient"):
         table = ["teacher.enabled=true", "teacher.mirror=true", "teacher.refine_below=0.85", "teacher.axes=0,1",
-                 "teacher.feedback_gain=1.5", "teacher.feedback_damping_s=0.3"]  # the table reads the target
+                 "teacher.feedback_gain=1.5", "teacher.feedback_damping_s=0.3",
+                 "teacher.loop_refine=true"]  # the table reads the target; its weak bins are refined in the loop
         start = ["teacher.enabled=true", "teacher.mirror=true", "teacher.refine_below=0.85", "teacher.axes=0,1",
                  "teacher.feedback_gain=6", "teacher.feedback_damping_s=0.3",
                  "teacher.feedback_starts=1024"]  # a fixed target: the feedback, then a table of the start's bins

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -20,7 +21,7 @@ TINY_STAGE = ["--set", "teacher.pool=32", "--set", "teacher.population=2", "--se
               "--set", "teacher.bin_deg=25", "--set", "teacher.validation_starts=2", "--set", "teacher.dagger_rounds=1",
               "--set", "teacher.dagger_envs=2", "--set", "teacher.dagger_steps=8", "--set", "teacher.refine_rounds=1",
               "--set", "teacher.refine_starts=2", "--set", "teacher.refine_below=0", "--set", "teacher.mirror=false",
-              "--set", "teacher.feedback_gain=0"]  # the shipped policy's config has all three on: minutes
+              "--set", "teacher.feedback_gain=0", "--set", "teacher.loop_refine=false"]  # the preset's: minutes
 
 
 def _quat(axis: int, deg: float) -> torch.Tensor:
@@ -110,6 +111,13 @@ def test_distill_moves_the_actor_onto_the_teachers_actions():
 def test_teacher_config_rejects_an_elite_larger_than_the_population():
     with pytest.raises(ConfigError, match=r"teacher\.elite"):
         apply_overrides(cpu(), ["teacher.elite=20", "teacher.population=4"])
+
+
+def test_the_loop_refinement_needs_an_open_loop_table_and_the_feedback():
+    with pytest.raises(ConfigError, match=r"teacher\.loop_refine.*feedback_gain is 0"):
+        apply_overrides(cpu(), ["teacher.feedback_gain=0"])
+    with pytest.raises(ConfigError, match=r"teacher\.loop_refine.*in the loop already"):
+        apply_overrides(cpu("reorient"), ["teacher.loop_refine=true"])
 
 
 @pytest.mark.teacher_stage
@@ -522,3 +530,11 @@ def test_the_stage_teaches_with_the_identified_feedback_and_the_student_keeps_it
     assert taught[0][0] is gain and taught[0][1] == 0.4, "DAgger's labels come from the table with its feedback"
     _, _, payload = load_policy(run / teacher.STUDENT_FILE)
     assert torch.equal(payload["teacher_feedback"], gain)
+    loop = tmp_path / "loop"  # the same stage with the loop refinement: the student's table is the refined one
+    assert main(["distill", "--run-dir", str(loop), *TINY_STAGE, "--set", "teacher.feedback_gain=2",
+                 "--set", "teacher.loop_refine=true", "--set", "teacher.refine_below=1"]) == 0
+    with np.load(loop / teacher.LOOP_FILE) as saved:
+        assert sorted(saved["done"].tolist()) == [0, 1], "both searched bins were looked at"
+        refined = torch.from_numpy(saved["offsets"]).float()
+    _, _, payload = load_policy(loop / teacher.STUDENT_FILE)
+    assert torch.equal(payload["teacher_table"], refined) and taught[-1][0] is gain

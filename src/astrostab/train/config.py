@@ -213,6 +213,10 @@ class TrainCfg:
                 "the feedback toward that target (with postures per start bin searched under it where teacher.axes "
                 "names axes), so teacher.feedback_gain must be > 0"
             )
+        if self.teacher.loop_refine and (fixed or self.teacher.feedback_gain == 0.0):
+            why = "a fixed target's table is searched in the loop already" if fixed else "teacher.feedback_gain is 0"
+            raise ConfigError(f"config key 'teacher.loop_refine' is true, but {why}: there is no open-loop table "
+                              "to refine with the feedback (set teacher.loop_refine=false)")
         if self.runner.device != "cpu" and self.env.sim.backend == "rollout":
             raise ConfigError(
                 f"config key 'runner.device' = {self.runner.device!r} needs 'env.sim.backend' = 'warp' "
@@ -252,6 +256,7 @@ def cpu(task: str = "stabilize") -> TrainCfg:
     t.mirror, t.refine_below, t.axes = True, 0.85, (0, 1)
     if task == "stabilize":
         t.feedback_gain = 1.5  # D6: 134 of 150, D3 126
+        t.loop_refine = True  # D9: 141 of 150, D7 138
     else:  # a fixed target: the feedback first, then postures per start bin searched with it (R4)
         t.feedback_gain, t.feedback_starts = 6.0, 1024  # R2
     return cfg
