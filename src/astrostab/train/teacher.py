@@ -7,9 +7,10 @@ over batched rollouts from given final-level starts (privileged: it reads the st
 and DAgger regresses the paper's actor (15 frames of Table 1, which give the start attitude through the Euler
 angles and q_diff) on the teacher's action in the states the student itself visits. A posture held open loop
 still settles a few degrees off the target on the steep starts (FB1), so the teacher also corrects the attitude
-error the actor observes, through the identified response of the braced attitude to the posture. With a fixed
-target (task reorient) the feedback comes first and the postures, read from the start attitude, are searched
-with it in the loop (R4).
+error the actor observes, through the identified response of the braced attitude to the posture; the bins that
+teacher still loses most are then searched again with the feedback in the loop (D9). With a fixed target (task
+reorient) the feedback comes first and the postures, read from the start attitude, are searched with it in the
+loop from the start (R4).
 """
 
 from __future__ import annotations
