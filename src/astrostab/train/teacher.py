@@ -244,6 +244,41 @@ def _cem(env: StabilizeEnv, pool: tuple[torch.Tensor, torch.Tensor], idx: torch.
     return mean
 
 
+class _Search(NamedTuple):
+    env: StabilizeEnv
+    pool: tuple[torch.Tensor, torch.Tensor]
+    splits: dict[int, tuple[torch.Tensor, torch.Tensor, torch.Tensor]]  # bin -> (generator, held out, search)
+
+
+def _search_setup(cfg: TrainCfg, seed: int, max_deg: float, nb: int, bins: list[int]) -> _Search:
+    """The search's env, its pool of final-level starts and each bin's split: the same for every pass of a seed."""
+    tc = cfg.teacher
+    env = StabilizeEnv(cfg.env, num_envs=tc.population * tc.starts_per_candidate, seed=seed, task=cfg.task)
+    env.curriculum.pin("final")
+    pool = _draw_pool(env, tc.pool)
+    pool_bin = attitude_bin(pool[0][:, 3:7].float(), tc.bin_deg, max_deg, nb)
+    cap = min(tc.validation_starts, env.num_envs // 2)
+    return _Search(env, pool, {b: _split(pool_bin, b, seed, cap) for b in bins})
+
+
+def _held_wins(sr: _Search, bins: list[int], offsets: torch.Tensor, loop: Loop | None = None) -> list[int]:
+    """Held-out starts each bin's offset wins, all bins in one batched go."""
+    held = [sr.splits[b][1] for b in bins]
+    h = torch.cat(held)
+    won = _wins(sr.env, sr.pool[0][h], sr.pool[1][h], torch.cat([offsets[b].expand(len(x), -1)
+                                                               for b, x in zip(bins, held, strict=True)]), loop)
+    return [int(w.sum()) for w in won.split([len(x) for x in held])]
+
+
+def _refine(sr: _Search, b: int, offset: torch.Tensor, tc: TeacherCfg, gen: torch.Generator,
+            loop: Loop | None = None) -> tuple[torch.Tensor, int]:
+    """A second, larger CEM of bin b from `offset` on its search starts: (result, held-out starts it wins)."""
+    _, held_out, idx = sr.splits[b]
+    mean = _cem(sr.env, sr.pool, idx, offset.clone(), tc, tc.refine_rounds, tc.refine_starts, gen, loop)
+    return mean, int(_wins(sr.env, sr.pool[0][held_out], sr.pool[1][held_out], mean.expand(len(held_out), -1),
+                           loop).sum())
+
+
 def _mirror_pass(env: StabilizeEnv, offsets: torch.Tensor, pool: tuple[torch.Tensor, torch.Tensor],
                  held: dict[int, torch.Tensor], nb: int, log: Callable[[str], None], loop: Loop | None = None
                  ) -> torch.Tensor:
@@ -299,17 +334,14 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
     if all(b in done for b in todo) and not refine and not mirror:
         save(searched, False)
         return TiltTable(searched, tc.bin_deg, max_deg)
-    env = StabilizeEnv(cfg.env, num_envs=tc.population * tc.starts_per_candidate, seed=seed, task=cfg.task)
-    env.curriculum.pin("final")
-    pool = pool_q, pool_v = _draw_pool(env, tc.pool)
-    pool_bin = attitude_bin(pool_q[:, 3:7].float(), tc.bin_deg, max_deg, nb)
-    k = env.num_envs
-    cap = min(tc.validation_starts, k // 2)
+    sr = _search_setup(cfg, seed, max_deg, nb, sorted(set(todo) | set(done)))  # a saved table may have more bins
+    env, pool = sr.env, sr.pool
+    pool_q, pool_v = pool
     t0 = time.time()
     for b in todo:
         if b in done:
             continue
-        gen, held_out, idx = _split(pool_bin, b, seed, cap)
+        gen, held_out, idx = sr.splits[b]
         m = len(held_out)
         if len(idx) == 0:
             done.append(b)
@@ -328,21 +360,16 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
         done.append(b)
         save(searched, False)
         log(f"teacher: bin {b} ({len(idx)} pool starts){note}; {time.time() - t0:.0f} s")
-    splits = {b: _split(pool_bin, b, seed, cap) for b in done}
+    splits = sr.splits
     unknown = [b for b in refine if held_wins[b] < 0 and len(splits[b][1])]
     if unknown:  # a table searched before the wins were recorded: count them, all bins in one go
-        h = torch.cat([splits[b][1] for b in unknown])
-        won = _wins(env, pool_q[h], pool_v[h], torch.cat([searched[b].expand(len(splits[b][1]), -1) for b in unknown]),
-                     loop)
-        for b, w in zip(unknown, won.split([len(splits[b][1]) for b in unknown]), strict=True):
-            held_wins[b] = int(w.sum())
+        held_wins[unknown] = torch.tensor(_held_wins(sr, unknown, searched, loop))
     for b in refine:  # a second, larger CEM where the searched offset wins too few held-out starts
         _, held_out, idx = splits[b]
         m = len(held_out)
         if m and len(idx) and held_wins[b] < tc.refine_below * m:
             gen = torch.Generator().manual_seed(seed * 1009 + b + 1_000_003)
-            mean = _cem(env, pool, idx, searched[b].clone(), tc, tc.refine_rounds, tc.refine_starts, gen, loop)
-            wins = int(_wins(env, pool_q[held_out], pool_v[held_out], mean.expand(m, -1), loop).sum())
+            mean, wins = _refine(sr, b, searched[b], tc, gen, loop)
             log(f"teacher: bin {b} refined; held-out starts: refined {wins}/{m}, searched {int(held_wins[b])}/{m}"
                 + (" (kept)" if wins > held_wins[b] else "") + f"; {time.time() - t0:.0f} s")
             if wins > held_wins[b]:
@@ -385,36 +412,25 @@ def refine_in_loop(cfg: TrainCfg, table: TiltTable, path: Path, seed: int, log: 
         atomic_write(path, lambda f: np.savez(f, offsets=offsets.numpy(), done=np.array(sorted(done), dtype=np.int64),
                                               held_wins=held_wins.numpy()))
 
-    env = StabilizeEnv(cfg.env, num_envs=tc.population * tc.starts_per_candidate, seed=seed, task=cfg.task)
-    env.curriculum.pin("final")
-    pool = pool_q, pool_v = _draw_pool(env, tc.pool)
-    pool_bin = attitude_bin(pool_q[:, 3:7].float(), tc.bin_deg, table.max_deg, nb)
-    cap = min(tc.validation_starts, env.num_envs // 2)
-    splits = {b: _split(pool_bin, b, seed, cap) for b in todo}
-    done += [b for b in todo if b not in done and not (len(splits[b][1]) and len(splits[b][2]))]  # nothing to do
+    sr = _search_setup(cfg, seed, table.max_deg, nb, todo)
+    done += [b for b in todo if b not in done and not (len(sr.splits[b][1]) and len(sr.splits[b][2]))]  # nothing
     todo = [b for b in todo if b not in done]
     if todo and bool((held_wins[todo] < 0).any()):  # the table's wins with the feedback on, all bins in one go
-        h = torch.cat([splits[b][1] for b in todo])
-        won = _wins(env, pool_q[h], pool_v[h], torch.cat([offsets[b].expand(len(splits[b][1]), -1) for b in todo]),
-                    loop)
-        for b, w in zip(todo, won.split([len(splits[b][1]) for b in todo]), strict=True):
-            held_wins[b] = int(w.sum())
+        held_wins[todo] = torch.tensor(_held_wins(sr, todo, offsets, loop))
         save()
     t0 = time.time()
     for b in todo:
-        _, held_out, idx = splits[b]
-        m = len(held_out)
+        m = len(sr.splits[b][1])
         if held_wins[b] < tc.refine_below * m:
             gen = torch.Generator().manual_seed(seed * 1009 + b + 2_000_003)
-            mean = _cem(env, pool, idx, offsets[b].clone(), tc, tc.refine_rounds, tc.refine_starts, gen, loop)
-            wins = int(_wins(env, pool_q[held_out], pool_v[held_out], mean.expand(m, -1), loop).sum())
+            mean, wins = _refine(sr, b, offsets[b], tc, gen, loop)
             log(f"teacher: bin {b} refined in the loop; held-out starts: refined {wins}/{m}, table "
                 f"{int(held_wins[b])}/{m}" + (" (kept)" if wins > held_wins[b] else "") + f"; {time.time() - t0:.0f} s")
             if wins > held_wins[b]:
                 offsets[b], held_wins[b] = mean, wins
         done.append(b)
         save()
-    env.close()
+    sr.env.close()
     return offsets
 
 
