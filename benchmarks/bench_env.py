@@ -2,7 +2,8 @@
 
     python benchmarks/bench_env.py --envs 64 256 1024 --json benchmarks/results/env_bench.json
 
-Same as `astrostab bench`; see src/astrostab/bench.py for what is measured.
+Same as `astrostab bench` (kept for scripts that call it by this name); what is measured:
+src/astrostab/bench/__init__.py and benchmarks/README.md.
 """
 
 from __future__ import annotations

@@ -1,9 +1,10 @@
-"""How high can the success rate go at the final level? A search with privileged state (issue 20; not a test).
+"""How high can the success rate go at the final level? A search with privileged state (prints figures; not a test).
 
 Draws `--starts` starts as the env draws them at `--level` (seed `--seed`), runs the open-loop brace
 (action 0 under the checkpoint's action map) on all of them, and for each start the brace fails replicates
-that exact start into K worlds of one StabilizeEnv (its own reset, target attitude, dwell and end-reason
-logic; only its start sampler is replaced) and evaluates K open-loop candidates in one batched rollout:
+that exact start into K worlds of one AstroEnv (its own reset, target attitude, dwell and end-reason
+logic; `AstroEnv.hold_starts` gives every reset that start instead of a random draw) and evaluates K
+open-loop candidates in one batched rollout:
 
   (a) constant offsets of the brace posture in action space, N(0, `--std`), held from step 0;
   (b) where (a) finds none: a piecewise-constant schedule (offset k held from step `--knots`[k] on),
@@ -36,17 +37,17 @@ import numpy as np
 import torch
 
 from astrostab.config import apply_overrides
-from astrostab.env import StabilizeEnv
-from astrostab.env.math import quat_angle_diff
-from astrostab.env.terminations import REASONS
-from astrostab.eval.policy import load_policy
-from astrostab.tasks import get_task
+from astrostab.envs import AstroEnv
+from astrostab.envs.math import quat_angle_diff
+from astrostab.envs.terminations import REASONS
+from astrostab.tasks import get_task, make_env
+from astrostab.train.policy import load_policy
 
 CHECKPOINT = "src/astrostab/assets/policies/stabilize.pt"
 SUCCESS = REASONS.index("success")
 
 
-def rollout(env: StabilizeEnv, schedule: torch.Tensor, knots: list[int]) -> dict:
+def rollout(env: AstroEnv, schedule: torch.Tensor, knots: list[int]) -> dict:
     """Run each world's first episode under its open-loop schedule (K, segments, 26) from the env's reset."""
     k = env.num_envs
     env.reset()
@@ -81,30 +82,23 @@ def rollout(env: StabilizeEnv, schedule: torch.Tensor, knots: list[int]) -> dict
     return {"reason": reason, "end_step": end_step, "fit": fit, "win": win, "ratios": ratios}
 
 
-def search_env(cfg, k: int, level: int) -> StabilizeEnv:
-    env = StabilizeEnv(cfg.env, num_envs=k, seed=0, task=cfg.task)
+def search_env(cfg, k: int, level: int) -> AstroEnv:
+    """K worlds pinned at `level`; `set_start` (or `hold_starts`) gives the starts every reset uses."""
+    env = make_env(cfg.task, cfg=cfg.env, num_envs=k, seed=0)
     env.curriculum.pin(level)
-    env._start = None
-
-    def sampler(n: int):  # every reset (and auto-reset) of this env gives the start under study
-        q, v, sens = env._start
-        if q.shape[0] > 1:  # one start per world (--robustness); an auto-reset's later episodes do not count
-            return q[:n].clone(), v[:n].clone(), sens[:n]
-        return q.expand(n, -1).clone(), v.expand(n, -1).clone(), np.repeat(sens, n, axis=0)
-
-    env._sample_contact_free = sampler
     return env
 
 
-def set_start(env: StabilizeEnv, qpos: np.ndarray, qvel: np.ndarray) -> None:
-    q = torch.from_numpy(qpos).to(torch.float64)[None]
-    v = torch.from_numpy(qvel).to(torch.float64)[None]
-    env._start = (q, v, env._probe(q, v))
+def set_start(env: AstroEnv, qpos: np.ndarray, qvel: np.ndarray) -> None:
+    """Every reset (and auto-reset) of every world starts from this one start under study."""
+    q = torch.from_numpy(qpos).to(torch.float64)[None].expand(env.num_envs, -1)
+    v = torch.from_numpy(qvel).to(torch.float64)[None].expand(env.num_envs, -1)
+    env.hold_starts(q, v)
 
 
 def draw_and_brace(cfg, n: int, seed: int, level: int) -> dict:
     """The env's own draw of n starts at `level` and the brace's first episode on each."""
-    env = StabilizeEnv(cfg.env, num_envs=n, seed=seed, task=cfg.task)
+    env = make_env(cfg.task, cfg=cfg.env, num_envs=n, seed=seed)
     env.curriculum.pin(level)
     obs, _ = env.reset()
     s = env.state
@@ -150,6 +144,8 @@ def robustness(cfg, args) -> None:
     """Hold each of the first M winning (a) offsets, and the brace, on K/2 small perturbations of its start."""
     src = np.load(args.robustness)
     solved = np.flatnonzero(src["a_win"])[: args.transfer_starts]
+    if args.k % 2:
+        raise SystemExit("--robustness needs an even --k: half the worlds hold the offset, half the brace")
     k, half = args.k, args.k // 2
     env = search_env(cfg, k, int(src["level"]))
     gen = torch.Generator().manual_seed(args.seed + 2)
@@ -164,7 +160,7 @@ def robustness(cfg, args) -> None:
             q[1:, 0:3] += x * torch.randn(half - 1, 3, generator=gen, dtype=torch.float64)
             v[1:, 0:6] += x * torch.randn(half - 1, 6, generator=gen, dtype=torch.float64)
             q, v = q.repeat(2, 1), v.repeat(2, 1)  # the same perturbations, offset first and brace second
-            env._start = (q, v, env._probe(q, v))
+            env.hold_starts(q, v)  # one start per world; an auto-reset's later episodes do not count
             sched = torch.zeros(k, 1, 26)
             sched[:half, 0] = torch.from_numpy(src["a_best"][i])
             win = rollout(env, sched, [0])["win"].numpy()

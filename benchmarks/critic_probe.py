@@ -16,9 +16,9 @@ import argparse
 
 import torch
 
-from astrostab.env import StabilizeEnv
-from astrostab.eval.policy import build_critic, deterministic_actions, load_policy
+from astrostab.tasks import make_env
 from astrostab.train.checkpoint import load_checkpoint
+from astrostab.train.policy import build_critic, deterministic_actions, load_policy
 
 
 @torch.inference_mode()
@@ -36,7 +36,7 @@ def main() -> None:
     critic.load_state_dict(load_checkpoint(args.checkpoint)["critic_state_dict"])
     critic.eval()
     n, gamma = args.envs, cfg.ppo.gamma
-    env = StabilizeEnv(cfg.env, num_envs=n, seed=args.seed, task=cfg.task)
+    env = make_env(cfg.task, cfg=cfg.env, num_envs=n, seed=args.seed)
     env.curriculum.pin(args.level)
     obs, _ = env.reset()
     gen = torch.Generator().manual_seed(args.seed)

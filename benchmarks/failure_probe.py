@@ -21,11 +21,10 @@ import math
 import torch
 
 from astrostab.config import apply_overrides
-from astrostab.env import StabilizeEnv
-from astrostab.env.math import quat_angle_diff
-from astrostab.env.terminations import REASONS
-from astrostab.eval.policy import deterministic_actions, load_policy
-from astrostab.tasks import get_task
+from astrostab.envs.math import quat_angle_diff
+from astrostab.envs.terminations import REASONS
+from astrostab.tasks import get_task, make_env
+from astrostab.train.policy import deterministic_actions, load_policy
 
 TAIL = 20
 """Steps at the end of a time-out over which the failing condition is read."""
@@ -48,7 +47,7 @@ def main() -> None:
     actor, cfg, _ = load_policy(args.checkpoint)
     cfg = apply_overrides(cfg, args.set)
     n = args.envs
-    env = StabilizeEnv(cfg.env, num_envs=n, seed=args.seed, task=cfg.task)
+    env = make_env(cfg.task, cfg=cfg.env, num_envs=n, seed=args.seed)
     env.curriculum.pin(args.level)
     obs, _ = env.reset()
     p, s = env.curriculum.params, env.state

@@ -43,21 +43,25 @@ def seconds(fn, repeats: int) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from astrostab.train.config import RECIPES
+    from astrostab.envs.observations import ACTOR_FRAME_DIM, CRITIC_FRAME_DIM
+    from astrostab.robot import NUM_JOINTS
+    from astrostab.tasks import DEFAULT_TASK, TASKS, cpu, paper
 
+    presets = {"cpu": cpu, "paper": paper}
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--preset", choices=sorted(RECIPES), default="cpu")
+    p.add_argument("--preset", choices=sorted(presets), default="cpu")
+    p.add_argument("--task", choices=sorted(TASKS), default=DEFAULT_TASK, help="whose recipe (network sizes, batch)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--json", default=None, metavar="OUT")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    cfg = RECIPES[args.preset]()
+    cfg = presets[args.preset](args.task)
     r, pc, ppo = cfg.runner, cfg.policy, cfg.ppo
     oc = cfg.env.observations
-    actor_sizes = [oc.actor_frames * 88, *pc.actor_hidden_dims, 26]
-    critic_sizes = [oc.critic_frames * 99, *pc.critic_hidden_dims, 1]
+    actor_sizes = [oc.actor_frames * ACTOR_FRAME_DIM, *pc.actor_hidden_dims, NUM_JOINTS]  # one action per joint
+    critic_sizes = [oc.critic_frames * CRITIC_FRAME_DIM, *pc.critic_hidden_dims, 1]
     batch = r.num_envs * r.num_steps_per_env // ppo.num_mini_batches
     actor, critic = mlp(actor_sizes), mlp(critic_sizes)
     opt = torch.optim.Adam([*actor.parameters(), *critic.parameters()], lr=1e-4)
@@ -79,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     per_iteration = ppo.num_learning_epochs * ppo.num_mini_batches
     out = {
         "preset": args.preset,
+        "task": args.task,
         "threads": args.threads,
         "minibatch": batch,
         "actor_sizes": actor_sizes,

@@ -22,9 +22,10 @@ import mujoco
 import numpy as np
 import torch
 
-from astrostab import make_env
+from astrostab.bench import ReplayPhysics
+from astrostab.envs.config import paper_env as paper
 from astrostab.robot import SCENE_XML
-from astrostab.tasks.config import paper_env as paper
+from astrostab.tasks import make_env
 
 ASSETS = SCENE_XML.parent
 
@@ -43,15 +44,14 @@ def visited(num_envs: int, steps: int, seed: int, level: int, brace: bool
     env.curriculum.pin(level)
     env.reset()
     gen = torch.Generator().manual_seed(seed)
-    states, controls = [], []
-    with torch.inference_mode():
-        for _ in range(steps):
-            states.append(env.sim.state.copy())
-            env.step((torch.randn(num_envs, 26, generator=gen) * 0.3).clamp(-1, 1))
-            controls.append(env.sim._control[:, 0].copy())
+    actions = torch.stack([(torch.randn(num_envs, env.num_actions, generator=gen) * 0.3).clamp(-1, 1)
+                           for _ in range(steps)])
+    replay = ReplayPhysics(env.sim.model, num_envs, 1, cfg.sim.substeps)
+    replay.record(env, actions, steps)  # each step's start states and the targets held over its substeps
+    replay.close()
     model = env.sim.model
     env.close()
-    return model, np.concatenate(states), np.concatenate(controls)
+    return model, np.concatenate(replay.starts), np.concatenate(replay.controls[:, :, 0])
 
 
 def variants(base: mujoco.MjModel) -> dict[str, tuple[mujoco.MjModel, int]]:

@@ -1,4 +1,4 @@
-"""Where the env step spends its time: pyinstrument over `StabilizeEnv.step` under random actions.
+"""Where the env step spends its time: pyinstrument over `AstroEnv.step` under random actions.
 
     python benchmarks/profile_env.py                      # 256 envs, one rollout thread per core
     python benchmarks/profile_env.py --envs 256 --steps 200 --threads 2 --html profile.html
@@ -7,7 +7,7 @@
 Prints the top of the call tree (frames under --min-percent of the total hidden) and, with
 --flat, the functions with the most self time. The MuJoCo rollout runs in C++ threads; its wall
 time shows up on the main thread as `RolloutSim.step` -> `Rollout.rollout`. Everything else under
-`StabilizeEnv.step` is the MDP (torch on (N, <100) tensors), resets and observations.
+`AstroEnv.step` is the MDP (torch on (N, <100) tensors), resets and observations.
 """
 
 from __future__ import annotations
@@ -21,8 +21,7 @@ import torch
 from pyinstrument import Profiler
 
 from astrostab.bench import apply_physics
-from astrostab.env import StabilizeEnv
-from astrostab.train.config import cpu
+from astrostab.tasks import cpu, make_env
 
 
 def profile(num_envs: int = 256, steps: int = 200, threads: int = 0, seed: int = 0, interval: float = 0.0005,
@@ -32,7 +31,7 @@ def profile(num_envs: int = 256, steps: int = 200, threads: int = 0, seed: int =
     cfg.sim.num_threads = threads
     cfg.compile_mdp = compile_mdp
     apply_physics(cfg, physics)
-    env = StabilizeEnv(cfg, num_envs=num_envs, seed=seed)
+    env = make_env(cfg=cfg, num_envs=num_envs, seed=seed)
     gen = torch.Generator().manual_seed(seed)
     actions = torch.randn(8, num_envs, env.num_actions, generator=gen).mul_(0.3).clamp_(-1.0, 1.0)
     profiler = Profiler(interval=interval)

@@ -6,7 +6,7 @@
 
 Prints ms per policy step of each part. The loop is `OnPolicyRunner.learn`'s rollout (act, env.step,
 process_env_step, the logger's step; rsl_rl's `check_nan` is off in training) after one warm-up `learn(1)`, in
-inference mode, on `the cpu recipe` with the bench's paper physics. With
+inference mode, on the cpu recipe with the bench's paper physics. With
 `--sleep-ms`, every second block of 60 steps sleeps that long between `act` and `env.step`, and the env step of
 those blocks is printed apart: if it is faster, something the policy's forward pass left running (torch's
 OpenMP workers) was slowing the physics. GOMP_SPINCOUNT is read when torch loads libgomp: set it on the command
@@ -28,7 +28,7 @@ from collections.abc import Sequence
 import torch
 
 from astrostab.bench import train_cfg
-from astrostab.env import StabilizeEnv
+from astrostab.tasks import make_env
 from astrostab.train.runner import Runner
 
 
@@ -43,7 +43,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = train_cfg(args.envs, args.threads)
     cfg.env.compile_mdp = args.compile_mdp
     torch.set_num_threads(args.threads)
-    env = StabilizeEnv(cfg.env, num_envs=args.envs, seed=0, task=cfg.task)
+    env = make_env(cfg.task, cfg=cfg.env, num_envs=args.envs, seed=0)
     try:
         with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints both networks
             runner = Runner(env, cfg, log_dir=None)

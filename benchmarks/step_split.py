@@ -22,8 +22,7 @@ import torch
 
 import astrostab
 from astrostab.bench import apply_physics, random_actions
-from astrostab.env import StabilizeEnv
-from astrostab.train.config import cpu
+from astrostab.tasks import cpu, make_env
 
 
 def split(num_envs: int, blocks: int, steps: int, compile_mdp: bool) -> list[tuple[float, float, float]]:
@@ -31,7 +30,7 @@ def split(num_envs: int, blocks: int, steps: int, compile_mdp: bool) -> list[tup
     cfg = cpu().env
     apply_physics(cfg, "paper")
     cfg.compile_mdp = compile_mdp
-    env = StabilizeEnv(cfg, num_envs=num_envs, seed=0)
+    env = make_env(cfg=cfg, num_envs=num_envs, seed=0)
     actions = random_actions(num_envs, env.num_actions, 0)
     sim_wall = sim_cpu = 0.0
     step = env.sim.step

@@ -361,14 +361,20 @@ def evaluate(ctrl: Controller, level: Level, episodes: int, seed: int) -> Counte
     return reasons
 
 
+def build_parser() -> argparse.ArgumentParser:
+    """The command line, every default shown in --help."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("export_dir", help="directory written by `astrostab export`")
+    p.add_argument("--level", default="final", help="curriculum level: 'final' (the last one) or an integer")
+    p.add_argument("--episodes", type=int, default=150, help="episodes to run")
+    p.add_argument("--seed", type=int, default=0, help="seed of the start states")
+    return p
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command line: evaluate an export directory; a bad contract is one line on stderr and exit status 2."""
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("export_dir", help="directory written by `astrostab export`")
-    p.add_argument("--level", default="final", help="curriculum level: 'final' or an integer (default: final)")
-    p.add_argument("--episodes", type=int, default=150)
-    p.add_argument("--seed", type=int, default=0)
-    args = p.parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         if args.episodes < 1:
             raise ValueError(f"--episodes must be >= 1, got {args.episodes}")

@@ -16,7 +16,7 @@ def _no_teacher_stage():
     """The cpu preset of every task runs the teacher stage (minutes) after PPO; tests of PPO, resume and the
     CLI, module-scoped fixtures included, stop at PPO's last iteration. Tests marked `teacher_stage` get the
     real stage back (below)."""
-    from astrostab.train import teacher
+    from astrostab import teacher
 
     mp = pytest.MonkeyPatch()
     mp.setattr(teacher, "run_stage", lambda *a, **k: None)
@@ -27,13 +27,13 @@ def _no_teacher_stage():
 @pytest.fixture(autouse=True)
 def _real_teacher_stage_when_marked(request, monkeypatch):
     if request.node.get_closest_marker("teacher_stage"):
-        from astrostab.train import teacher
+        from astrostab import teacher
 
         monkeypatch.setattr(teacher, "run_stage", REAL_RUN_STAGE)
 
 
 def _real_run_stage():
-    from astrostab.train import teacher
+    from astrostab import teacher
 
     return teacher.run_stage
 

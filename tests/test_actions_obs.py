@@ -8,8 +8,8 @@ import pytest
 import torch
 from torch.testing import assert_close
 
-from astrostab.env.actions import absolute_targets, residual_targets
-from astrostab.env.observations import (
+from astrostab.envs.actions import absolute_targets, residual_targets
+from astrostab.envs.observations import (
     ACTOR_FRAME_DIM,
     CRITIC_FRAME_DIM,
     FrameStack,
@@ -17,7 +17,7 @@ from astrostab.env.observations import (
     critic_frame,
     relative_orientation,
 )
-from astrostab.env.state import allocate
+from astrostab.envs.state import allocate
 from astrostab.robot import NUM_JOINTS, load_model, resolve_index
 
 
@@ -98,8 +98,8 @@ def test_brace_posture_reaches_floor_and_ceiling_and_centres_the_residual_map():
     import mujoco
 
     import astrostab
+    from astrostab.envs.config import EnvCfg
     from astrostab.robot import JOINT_NAMES, POSTURES, posture_targets
-    from astrostab.tasks.config import EnvCfg
 
     model = load_model()
     idx = resolve_index(model)
@@ -330,7 +330,7 @@ def test_sensor_columns_read_as_views_give_the_gathered_values():
     """The step path reads evenly spaced sensor columns as slices; they must equal the index gather."""
     import numpy as np
 
-    from astrostab.env.state import columns, take
+    from astrostab.envs.state import columns, take
 
     x = torch.arange(60.0).reshape(2, 30)
     for idx in ([3, 4, 5], [10, 14, 18, 22], [7], [3, 10], [1, 2, 4]):
@@ -343,7 +343,7 @@ def test_sensor_columns_read_as_views_give_the_gathered_values():
 def test_batched_quaternion_maths_is_bitwise_the_textbook_formula(n):
     """quat_mul and quat_to_euler_xyz are written as few batched ops; they must round exactly like the
     per-component formulas (a changed last bit would change every trajectory after it)."""
-    from astrostab.env.math import quat_mul, quat_to_euler_xyz
+    from astrostab.envs.math import quat_mul, quat_to_euler_xyz
 
     def mul_ref(a, b):
         aw, ax, ay, az = a.unbind(-1)

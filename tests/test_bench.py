@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from astrostab.bench import ReplayPhysics, env_and_replay_rates, export_model, random_actions, train_cfg
-from astrostab.env import StabilizeEnv
+from astrostab.tasks import make_env
 
 
 def _no_compiler(*args, **kwargs):
@@ -15,7 +15,7 @@ def _no_compiler(*args, **kwargs):
 
 def test_replay_repeats_the_timed_env_pass_bitwise(tmp_path):
     cfg = train_cfg(4, 1)
-    env = StabilizeEnv(cfg.env, num_envs=4, seed=0)
+    env = make_env(cfg=cfg.env, num_envs=4, seed=0)
     model = export_model(tmp_path, cfg.env.sim.timestep_s)
     replay = ReplayPhysics(model, 4, 1, cfg.env.sim.substeps)
     actions = random_actions(4, env.num_actions, seed=0)
@@ -51,7 +51,7 @@ def test_bench_physics_is_the_papers_unless_asked():
 
 def test_bench_without_a_compiler_measures_the_rest(tmp_path, monkeypatch, capsys):
     """Where TorchInductor cannot compile, the env_compiled row is left out with a warning, not the run."""
-    import astrostab.env.fused as fused
+    import astrostab.envs.fused as fused
     from astrostab.bench import measure_case
 
     monkeypatch.setattr(fused.CompiledPart, "__init__", _no_compiler)
@@ -105,7 +105,7 @@ def test_bench_learner_on_a_compiled_env_fails_loudly_without_a_compiler(tmp_pat
     """--compile-mdp asks for the ppo/train rows on a compiled env: no compiler is an error, not a silent eager row."""
     import pytest
 
-    import astrostab.env.fused as fused
+    import astrostab.envs.fused as fused
     from astrostab.bench import measure_case
     from astrostab.cli import build_parser
 
@@ -120,7 +120,7 @@ def test_bench_learner_on_a_compiled_env_fails_loudly_without_a_compiler(tmp_pat
 
 def test_bench_learner_rows_step_the_compiled_env_when_asked(tmp_path, monkeypatch):
     """--compile-mdp: the Runner gets the compiled env, the env row stays eager, no env_compiled row unasked."""
-    import astrostab.env.fused as fused
+    import astrostab.envs.fused as fused
     import astrostab.train.runner as runner_module
     from astrostab.bench import measure_case
 

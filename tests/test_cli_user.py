@@ -3,6 +3,7 @@ periodic videos, the config listing."""
 
 from __future__ import annotations
 
+import argparse
 import json
 
 import pytest
@@ -29,13 +30,76 @@ def _one_line_error(capsys, *needles):
     return err
 
 
-def test_help_of_every_command_shows_its_defaults():
+def _options_without_a_default(parser) -> list[str]:
+    """Options of `parser` whose --help line says no default, or says `None` where it should say what None means."""
+    bad = []
+    for action in parser._actions:
+        if not action.option_strings or action.default is argparse.SUPPRESS or action.required:
+            continue
+        formatter = parser._get_formatter()
+        text = " ".join(formatter._format_action(action).split())
+        if "default" not in text or "default: None" in text:
+            bad.append(f"{action.option_strings[-1]}: {text!r}")
+    return bad
+
+
+def test_help_of_every_command_shows_every_default():
+    """Each optional argument's --help line names its default; a None default says what it means."""
     parser = build_parser()
-    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
-    for name, p in sub.choices.items():
-        text = p.format_help()
-        if any(a.default not in (None, False) and a.dest != "help" for a in p._actions):
-            assert "(default:" in text, f"astrostab {name} --help shows no defaults"
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    commands = {"model", "demo", "train", "distill", "config", "eval", "plot", "play", "export", "bench"}
+    assert commands <= set(sub.choices)
+    bad = {name: missing for name, p in sub.choices.items() if (missing := _options_without_a_default(p))}
+    assert not bad, bad
+    help_text = " ".join(sub.choices["eval"].format_help().split())
+    assert "(default: 42 603 9049)" in help_text and "(default: final)" in help_text
+
+
+def test_deploy_example_help_shows_every_default(monkeypatch):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "deploy_mujoco.py"
+    spec = importlib.util.spec_from_file_location("deploy_mujoco_help", script)
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "deploy_mujoco_help", module)  # its dataclasses look themselves up there
+    spec.loader.exec_module(module)
+    assert _options_without_a_default(module.build_parser()) == []
+
+
+def test_commands_that_evaluate_a_policy_default_to_the_final_level():
+    parser = build_parser()
+    for argv in (["eval", "--checkpoint", "x"], ["play", "--checkpoint", "x"], ["plot"], ["demo"]):
+        assert parser.parse_args(argv).level == "final", argv
+    assert parser.parse_args(["eval", "--checkpoint", "x", "--level", "max-reached"]).level == "max-reached"
+
+
+def _config_into(reader: list[str] | None) -> tuple[int, str, str]:
+    """`astrostab config | reader` (None: a reader that has gone before the first line): exit, stderr, reader's out."""
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "astrostab.cli", "config"]
+    writer = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    if reader is None:
+        writer.stdout.close()
+        out = ""
+    else:
+        head = subprocess.Popen(reader, stdin=writer.stdout, stdout=subprocess.PIPE, text=True)
+        writer.stdout.close()  # head holds the only read end: when it exits, the pipe is closed
+        out = head.communicate(timeout=120)[0]
+    err = writer.stderr.read().decode()
+    return writer.wait(timeout=120), err, out
+
+
+def test_config_into_head_ends_quietly():
+    """`astrostab config | head -1`: the first line, then exit 0 and nothing on stderr (no Broken pipe)."""
+    code, err, out = _config_into(["head", "-1"])
+    assert (code, err) == (0, ""), err
+    assert out.startswith("# task stabilize, preset cpu") and len(out.splitlines()) == 1
+    code, err, _ = _config_into(None)  # the reader gone before the first write: a broken pipe for certain
+    assert (code, err) == (0, ""), err
 
 
 def test_video_every_writes_an_mp4_into_the_run_directory(run):

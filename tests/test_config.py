@@ -8,11 +8,11 @@ import math
 
 import pytest
 
-import astrostab.env.env as env_module
+import astrostab.envs.env as env_module
 from astrostab.config import ConfigError, apply_overrides, from_dict, to_dict, validate
-from astrostab.env.env import StabilizeEnv
-from astrostab.tasks import config as stabilize
-from astrostab.tasks.config import EnvCfg
+from astrostab.envs.config import EnvCfg, SimCfg
+from astrostab.tasks import make_env
+from astrostab.tasks import recipes as stabilize
 
 # ---------------------------------------------------------------- presets
 
@@ -27,7 +27,7 @@ def test_every_task_offers_every_preset_and_make_env_accepts_it(task, preset):
     assert isinstance(cfg.env, EnvCfg) and cfg.task == task
     assert validate(cfg) is cfg
     env = astrostab.make_env(task, num_envs=1, preset=preset)
-    assert env.cfg == cfg.env and env.task.name == task
+    assert env.cfg == cfg.env and env.mdp is get_task(task).mdp
     env.close()
 
 
@@ -42,7 +42,8 @@ def test_unknown_task_or_preset_is_one_clear_error():
 
 def test_removed_keys_load_at_their_default_and_fail_otherwise():
     """A config saved before options were retired loads when it held them at what the code now does."""
-    from astrostab.train.config import REMOVED_KEYS, load_train_cfg, paper
+    from astrostab.tasks import paper
+    from astrostab.train.config import REMOVED_KEYS, load_train_cfg
 
     old = to_dict(paper())
     del old["task"]
@@ -244,7 +245,7 @@ def test_from_dict_round_trip_through_json():
     back = from_dict(EnvCfg, data)
     assert back == cfg
     assert isinstance(back.curriculum.eta, tuple)
-    assert isinstance(back.sim, stabilize.SimCfg)
+    assert isinstance(back.sim, SimCfg)
 
 
 def test_from_dict_unknown_key():
@@ -316,26 +317,27 @@ def test_env_rejects_bad_config_before_sim(no_sim, section, field, value, key):
     cfg = stabilize.paper_env()
     setattr(getattr(cfg, section), field, value)
     with pytest.raises(ConfigError) as info:
-        StabilizeEnv(cfg, num_envs=2)
+        make_env(cfg=cfg, num_envs=2)
     assert key in str(info.value)
 
 
 @pytest.mark.parametrize("num_envs", [0, -1, 2.0, True])
 def test_env_rejects_bad_num_envs_before_sim(no_sim, num_envs):
     with pytest.raises(ConfigError, match="num_envs"):
-        StabilizeEnv(stabilize.paper_env(), num_envs=num_envs)
+        make_env(cfg=stabilize.paper_env(), num_envs=num_envs)
 
 
 def test_env_good_config_reaches_sim(no_sim):
     # the counter-check: a valid config does get as far as building the simulator
     with pytest.raises(AssertionError, match="sim built"):
-        StabilizeEnv(stabilize.paper_env(), num_envs=2)
+        make_env(cfg=stabilize.paper_env(), num_envs=2)
 
 
 def test_only_keys_added_later_may_be_missing_from_a_saved_config():
     # a run saved before env.rewards.limb_wall_contact existed still loads; any other gap fails
     from astrostab.config import from_dict, to_dict
-    from astrostab.train.config import ADDED_KEYS, TrainCfg, cpu
+    from astrostab.tasks import cpu
+    from astrostab.train.config import ADDED_KEYS, TrainCfg
 
     old = to_dict(cpu())
     del old["env"]["rewards"]["limb_wall_contact"]
@@ -349,7 +351,7 @@ def test_only_keys_added_later_may_be_missing_from_a_saved_config():
 
 def test_cpu_recipe_is_the_paper_plus_the_documented_differences():
     """`cpu` is Table 8 plus exactly the differences docs/paper-map.md lists (the shipped exp41 command)."""
-    from astrostab.train.config import cpu, paper
+    from astrostab.tasks import cpu, paper
 
     differences = [
         "env.sim.timestep_s=0.002", "env.sim.substeps=5", "env.actions.mode=residual",

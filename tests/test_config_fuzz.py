@@ -16,10 +16,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import astrostab.env.env as env_module
+import astrostab.envs.env as env_module
 from astrostab.cli import main
 from astrostab.config import _RANGE, ConfigError, apply_overrides, from_dict, to_dict
-from astrostab.train.config import ADDED_KEYS, TrainCfg, cpu
+from astrostab.tasks import cpu
+from astrostab.train.config import ADDED_KEYS, TrainCfg
 
 
 @dataclasses.dataclass(frozen=True)

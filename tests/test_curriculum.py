@@ -11,8 +11,8 @@ import pytest
 import torch
 
 from astrostab.config import ConfigError, validate
-from astrostab.env.curriculum import Curriculum, LevelParams, SuccessCohort, final_level, level_params
-from astrostab.tasks.config import CurriculumCfg
+from astrostab.envs.config import CurriculumCfg
+from astrostab.envs.curriculum import Curriculum, LevelParams, SuccessCohort, final_level, level_params
 
 SCALES = (1.6 * 0.01, 2.3 * 0.01)  # Table 2 mu of lin-vel / orientation times the 0.01 s policy dt
 # eta * mu = (0.6 * 0.016, 0.6 * 0.023) = (0.0096, 0.0138)

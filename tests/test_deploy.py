@@ -1,4 +1,4 @@
-"""examples/deploy_mujoco.py, built from an export alone, must drive the robot exactly as StabilizeEnv does."""
+"""examples/deploy_mujoco.py, built from an export alone, must drive the robot exactly as AstroEnv does."""
 
 from __future__ import annotations
 
@@ -16,14 +16,13 @@ import onnx
 import pytest
 import torch
 
-from astrostab.env import StabilizeEnv
-from astrostab.env.terminations import REASONS
+from astrostab import tasks as presets
+from astrostab.envs.terminations import REASONS
 from astrostab.eval.export import MJCF_NAME, ONNX_CONTRACT_KEY, export_policy
-from astrostab.eval.policy import deterministic_actions, load_policy
 from astrostab.eval.protocol import make_eval_env
 from astrostab.robot import ASSETS, HOME_KEY, load_model, nominal_qpos, posture_targets, resolve_index
-from astrostab.tasks import get_task
-from astrostab.train import config as presets
+from astrostab.tasks import get_task, make_env
+from astrostab.train.policy import deterministic_actions, load_policy
 from astrostab.train.runner import Runner
 
 torch.set_num_threads(1)
@@ -63,7 +62,7 @@ def exports(tmp_path_factory) -> dict[str, tuple[Path, Path]]:
     cfg.env.actions.mode = "absolute"
     cfg.env.actions.target_filter = 0.0
     cfg.policy.actor_output_gain = 1.0  # rsl_rl's init: a policy whose actions vary
-    env = StabilizeEnv(cfg.env, num_envs=2, seed=0, task=cfg.task)
+    env = make_env(cfg.task, cfg=cfg.env, num_envs=2, seed=0)
     runner = Runner(env, cfg, log_dir=None)
     ckpt = tmp / "absolute.pt"
     runner.save(str(ckpt))
@@ -74,7 +73,7 @@ def exports(tmp_path_factory) -> dict[str, tuple[Path, Path]]:
 
 @pytest.fixture(scope="module")
 def env_runs(exports) -> dict[str, tuple]:
-    """Per policy: the start (qpos, qvel) StabilizeEnv drew, the targets it sent to MuJoCo, its end reason, level."""
+    """Per policy: the start (qpos, qvel) AstroEnv drew, the targets it sent to MuJoCo, its end reason, level."""
     runs = {}
     for name, (ckpt, _) in exports.items():
         seed, level = STARTS[name]

@@ -10,9 +10,9 @@ import pytest
 import torch
 
 import astrostab
-from astrostab.env.observations import ACTOR_FRAME_DIM, CRITIC_FRAME_DIM, actor_frame
-from astrostab.env.terminations import REASONS
-from astrostab.tasks.config import paper_env as paper
+from astrostab.envs.config import paper_env as paper
+from astrostab.envs.observations import ACTOR_FRAME_DIM, CRITIC_FRAME_DIM, actor_frame
+from astrostab.envs.terminations import REASONS
 
 
 def _random_actions(n, gen, std=0.3):
@@ -217,7 +217,7 @@ def test_curriculum_state_saves_restores_and_pins():
 
 
 def test_gymnasium_vector_interface():
-    from astrostab.env.gym import GymVectorEnv
+    from astrostab.envs.gym import GymVectorEnv
 
     g = GymVectorEnv(astrostab.make_env(num_envs=3, seed=0), autoreset_mode="same_step")
     obs, _ = g.reset(seed=1)
@@ -257,7 +257,8 @@ def test_gymnasium_next_step_autoreset_returns_the_last_frame_then_a_fresh_start
 def test_rsl_rl_runner_trains_two_iterations_on_8_envs(tmp_path):
     from rsl_rl.runners import OnPolicyRunner
 
-    from astrostab.train.config import cpu, rsl_rl_dict
+    from astrostab.tasks import cpu
+    from astrostab.train.config import rsl_rl_dict
 
     cfg = cpu()
     e = astrostab.make_env(num_envs=8, seed=0, cfg=cfg.env)
@@ -326,7 +327,7 @@ def test_derive_for_all_envs_equals_derive_by_rows():
     import copy
     import dataclasses
 
-    from astrostab.env.state import derive
+    from astrostab.envs.state import derive
 
     env = astrostab.make_env(num_envs=6, seed=2)
     gen = torch.Generator().manual_seed(0)

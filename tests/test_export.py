@@ -11,12 +11,12 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from astrostab.env import StabilizeEnv
-from astrostab.env.actions import absolute_targets
+from astrostab import tasks as presets
+from astrostab.envs.actions import absolute_targets
 from astrostab.eval.export import ONNX_CONTRACT_KEY, action_map, export_policy
-from astrostab.eval.policy import deterministic_actions, load_policy
 from astrostab.robot import JOINT_NAMES, load_model, posture_targets, resolve_index
-from astrostab.train import config as presets
+from astrostab.tasks import make_env
+from astrostab.train.policy import deterministic_actions, load_policy
 from astrostab.train.runner import Runner
 
 torch.set_num_threads(1)
@@ -30,7 +30,7 @@ def exported(tmp_path_factory):
     cfg.runner.num_envs = 4
     cfg.env.sim.num_threads = 1
     cfg.policy.actor_output_gain = 1.0  # rsl_rl's init: outputs that depend on the input
-    env = StabilizeEnv(cfg.env, num_envs=4, seed=0)
+    env = make_env(cfg=cfg.env, num_envs=4, seed=0)
     runner = Runner(env, cfg, log_dir=None)
     actor = runner.alg.actor
     actor.train()

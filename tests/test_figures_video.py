@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from astrostab.eval import figures
-from astrostab.train.config import cpu
+from astrostab.tasks import cpu, make_env
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -88,6 +88,22 @@ def test_figure3_with_thresholds(tmp_path):
     _assert_png(figures.figure3(ep, tmp_path / "fig3_plain.png"))
 
 
+def test_figure3_title_names_the_run(tmp_path, monkeypatch):
+    titles = []
+    save = figures._save
+
+    def spy(fig, out_png):
+        titles.append(fig._suptitle.get_text())
+        return save(fig, out_png)
+
+    monkeypatch.setattr(figures, "_save", spy)
+    ep = _fake_episode(tmp_path / "episode_000.npz")
+    _assert_png(figures.figure3(ep, tmp_path / "fig3.png", label="stabilize, seed 42, episode 0"))
+    figures.figure3(ep, tmp_path / "fig3_plain.png")
+    assert titles == ["Forward run (Figure 3), stabilize, seed 42, episode 0: success",
+                      "Forward run (Figure 3): success"]
+
+
 def test_robustness_grid_and_map(tmp_path):
     cfg = cpu()
     cfg.env.terminations.episode_length_steps = 30
@@ -102,13 +118,13 @@ def test_robustness_grid_and_map(tmp_path):
 def test_render_episode_writes_mp4(tmp_path):
     import imageio.v2 as imageio
 
-    from astrostab.env import StabilizeEnv
     from astrostab.eval.video import render_episode
+    from astrostab.tasks import make_env
 
     cfg = cpu()
     cfg.env.terminations.episode_length_steps = 20
     out = render_episode(
-        lambda: StabilizeEnv(cfg.env, num_envs=1, seed=1),
+        lambda: make_env(cfg=cfg.env, num_envs=1, seed=1),
         None,
         tmp_path / "ep.mp4",
         width=320,
@@ -126,11 +142,10 @@ def test_render_episode_writes_mp4(tmp_path):
 
 
 def test_grid_override_sets_speed_and_tilt_and_refreshes_observations():
-    from astrostab.env import StabilizeEnv
 
     cfg = cpu()
     for task, error_deg in (("reorient", 20.0), ("stabilize", 0.0)):  # stabilize: the tilted start is the target
-        env = StabilizeEnv(cfg.env, num_envs=4, seed=2, task=task)
+        env = make_env(task, cfg=cfg.env, num_envs=4, seed=2)
         try:
             before = env.get_observations()["actor"].clone()
             gen = torch.Generator().manual_seed(0)

@@ -6,8 +6,7 @@ import pytest
 import torch
 
 from astrostab.config import ConfigError
-from astrostab.env import StabilizeEnv
-from astrostab.train.config import cpu, paper
+from astrostab.tasks import cpu, make_env, paper
 
 
 def _pair(preset, num_envs=16, seed=3):
@@ -16,7 +15,7 @@ def _pair(preset, num_envs=16, seed=3):
         cfg = preset().env
         cfg.compile_mdp = compiled
         cfg.terminations.episode_length_steps = 50  # time-outs as well as failures within the test
-        envs.append(StabilizeEnv(cfg, num_envs=num_envs, seed=seed))
+        envs.append(make_env(cfg=cfg, num_envs=num_envs, seed=seed))
     return envs
 
 
@@ -49,7 +48,7 @@ def test_compiled_step_matches_eager(preset):
 def test_compiled_step_refuses_a_rebound_tensor():
     cfg = cpu().env
     cfg.compile_mdp = True
-    env = StabilizeEnv(cfg, num_envs=4, seed=0)
+    env = make_env(cfg=cfg, num_envs=4, seed=0)
     state = env.state
     env.state = dataclasses.replace(state)  # the same tensors in a new holder
     with pytest.raises(RuntimeError, match=r"env.state or env.sim was replaced"), torch.inference_mode():
@@ -75,4 +74,4 @@ def test_compile_mdp_must_be_a_bool():
     cfg = cpu().env
     cfg.compile_mdp = "yes"
     with pytest.raises(ConfigError, match="compile_mdp"):
-        StabilizeEnv(cfg, num_envs=2)
+        make_env(cfg=cfg, num_envs=2)

@@ -14,21 +14,21 @@ import pytest
 import torch
 
 import astrostab
-from astrostab.env import StabilizeEnv
-from astrostab.env import rewards as rew
-from astrostab.env import terminations as term
+from astrostab.envs import rewards as rew
+from astrostab.envs import terminations as term
+from astrostab.tasks import make_env
 
 
 @pytest.fixture
 def env():
-    e = StabilizeEnv(_recipe_env(), num_envs=4, seed=3)
+    e = make_env(cfg=_recipe_env(), num_envs=4, seed=3)
     yield e
     e.close()
 
 
 def _recipe_env():
     """The env config of the shipped stabilize recipe."""
-    from astrostab.train.config import cpu
+    from astrostab.tasks import cpu
 
     return cpu().env
 
@@ -87,7 +87,7 @@ def test_reward_assembly_against_a_hand_computed_value():
     cfg = _recipe_env()
     cfg.rewards.joint_vel = 0.0  # a zero-scale term is dropped from the step
     cfg.rewards.lin_vel_rate = 2.0  # kernel parameters are wired from the config
-    env = StabilizeEnv(cfg, num_envs=2, seed=0)
+    env = make_env(cfg=cfg, num_envs=2, seed=0)
     try:
         _calm(env)
         s = env.state
@@ -128,7 +128,7 @@ def test_reward_assembly_against_a_hand_computed_value():
 
 
 def test_gymnasium_adapter_matches_the_wrapped_env_step_for_step():
-    from astrostab.env.gym import GymVectorEnv
+    from astrostab.envs.gym import GymVectorEnv
 
     twin = astrostab.make_env("stabilize", num_envs=3, seed=5)
     g = GymVectorEnv(astrostab.make_env("stabilize", num_envs=3, seed=5), autoreset_mode="same_step")
@@ -162,7 +162,7 @@ def test_gymnasium_adapter_matches_the_wrapped_env_step_for_step():
 
 
 def test_gymnasium_reset_seed_is_reproducible():
-    from astrostab.env.gym import GymVectorEnv
+    from astrostab.envs.gym import GymVectorEnv
 
     g = GymVectorEnv(astrostab.make_env("stabilize", num_envs=2, seed=0))
     a, _ = g.reset(seed=7)
@@ -181,9 +181,9 @@ GOLDEN_EVERY = 10  # every 10th step of each trajectory is kept (~40 KB a policy
 
 def golden_record(name: str, record_dir: Path) -> dict[str, np.ndarray]:
     """4 final-level episodes of a shipped policy on seed 42: end reasons, lengths, subsampled trajectories."""
-    from astrostab.eval.policy import load_policy
     from astrostab.eval.protocol import evaluate
     from astrostab.robot import ASSETS
+    from astrostab.train.policy import load_policy
 
     actor, cfg, _ = load_policy(ASSETS / "policies" / name)
     evaluate(cfg, actor, seeds=(42,), episodes=4, level="final", max_level_reached=1, record_dir=record_dir)

@@ -24,10 +24,10 @@ import pytest
 import torch
 
 import astrostab
-import astrostab.env.env as env_module
+import astrostab.envs.env as env_module
 from astrostab.cli import main
-from astrostab.env.terminations import REASONS
-from astrostab.eval.policy import build_actor, deterministic_actions, load_policy
+from astrostab.envs.terminations import REASONS
+from astrostab.tasks import cpu
 from astrostab.train.checkpoint import (
     checkpoints_in,
     latest_checkpoint,
@@ -35,7 +35,7 @@ from astrostab.train.checkpoint import (
     remove_stale_temps,
     save_checkpoint,
 )
-from astrostab.train.config import cpu
+from astrostab.train.policy import build_actor, deterministic_actions, load_policy
 from astrostab.train.runner import train
 
 ASTROSTAB = Path(sys.executable).with_name("astrostab")

@@ -9,10 +9,10 @@ import pytest
 import torch
 from torch.testing import assert_close
 
-from astrostab.env import rewards as rew
-from astrostab.env.state import MdpState, allocate
+from astrostab.envs import rewards as rew
+from astrostab.envs.config import RewardCfg
+from astrostab.envs.state import MdpState, allocate
 from astrostab.robot import load_model, resolve_index
-from astrostab.tasks.config import RewardCfg
 
 IDENTITY = torch.tensor([1.0, 0.0, 0.0, 0.0])
 E = math.e

@@ -8,13 +8,12 @@ import numpy as np
 import pytest
 import torch
 
+from astrostab import tasks, teacher
 from astrostab.cli import main
 from astrostab.config import ConfigError, apply_overrides
-from astrostab.env import StabilizeEnv
-from astrostab.eval.policy import build_actor, load_policy
 from astrostab.robot import MIRROR_PERM, MIRROR_SIGN
-from astrostab.train import teacher
-from astrostab.train.config import cpu
+from astrostab.tasks import cpu, make_env
+from astrostab.train.policy import build_actor, load_policy
 
 TINY_STAGE = ["--set", "teacher.pool=32", "--set", "teacher.population=2", "--set", "teacher.starts_per_candidate=2",
               "--set", "teacher.elite=1", "--set", "teacher.rounds=1", "--set", "teacher.axes=0,",
@@ -39,7 +38,7 @@ def test_attitude_bin_reads_the_axis_and_signed_angle_of_a_one_axis_rotation():
 
 def test_hold_starts_restarts_every_episode_from_the_given_start():
     cfg = cpu()
-    env = StabilizeEnv(cfg.env, num_envs=3, seed=4)
+    env = make_env(cfg=cfg.env, num_envs=3, seed=4)
     try:
         env.curriculum.pin("final")
         env.reset()
@@ -63,7 +62,7 @@ def test_hold_starts_restarts_every_episode_from_the_given_start():
 
 def test_first_episodes_is_deterministic_per_start_and_ranks_wins_first():
     cfg = cpu()
-    env = StabilizeEnv(cfg.env, num_envs=4, seed=0)
+    env = make_env(cfg=cfg.env, num_envs=4, seed=0)
     try:
         env.curriculum.pin("final")
         env.reset()
@@ -95,7 +94,7 @@ def test_distill_moves_the_actor_onto_the_teachers_actions():
     offsets = torch.zeros(30, 26)
     offsets[:, 3] = 0.2  # one joint's offset, whatever the bin
     table = teacher.TiltTable(offsets, 5.0, 25.0)
-    env = StabilizeEnv(cfg.env, num_envs=4, seed=9)
+    env = make_env(cfg=cfg.env, num_envs=4, seed=9)
     env.curriculum.pin("final")
     obs = env.get_observations()
     with torch.no_grad():
@@ -115,9 +114,9 @@ def test_teacher_config_rejects_an_elite_larger_than_the_population():
 
 def test_the_loop_refinement_needs_an_open_loop_table_and_the_feedback():
     with pytest.raises(ConfigError, match=r"teacher\.loop_refine.*feedback_gain is 0"):
-        apply_overrides(cpu(), ["teacher.feedback_gain=0"])
+        tasks.check(apply_overrides(cpu(), ["teacher.feedback_gain=0"]))
     with pytest.raises(ConfigError, match=r"teacher\.loop_refine.*in the loop already"):
-        apply_overrides(cpu("reorient"), ["teacher.loop_refine=true"])
+        tasks.check(apply_overrides(cpu("reorient"), ["teacher.loop_refine=true"]))
 
 
 @pytest.mark.teacher_stage
@@ -173,8 +172,9 @@ def _synthetic_search(monkeypatch, tmp_path, stop_after: int | None = None, mirr
         fit = -((actions - target[b]) ** 2).sum(1)
         return fit > -0.5, fit
 
-    monkeypatch.setattr(teacher, "_draw_pool", lambda env, n: (pool_q, torch.zeros(40, 32, dtype=torch.float64)))
-    monkeypatch.setattr(teacher, "_hold", hold)
+    monkeypatch.setattr("astrostab.teacher.search.draw_pool",
+                        lambda env, n: (pool_q, torch.zeros(40, 32, dtype=torch.float64)))
+    monkeypatch.setattr("astrostab.teacher.rollouts.hold", hold)
     path = tmp_path / teacher.TABLE_FILE
     seen = []
 
@@ -219,7 +219,7 @@ def test_search_table_finds_each_bins_offset_keeps_the_brace_where_it_is_as_good
 def test_the_mirror_pass_gives_a_bin_its_partners_mirrored_offset_where_that_wins_more(monkeypatch, tmp_path):
     """Bin 1's own search result is refused (as a bad search's would be); the mirror of bin 0's offset wins."""
     cfg, path, log, seen = _synthetic_search(monkeypatch, tmp_path, mirror_target=True)
-    monkeypatch.setattr(teacher, "_wins", _wins_unless_bin_1_searched(teacher._wins))
+    monkeypatch.setattr("astrostab.teacher.search.wins_of", _wins_unless_bin_1_searched(teacher.wins_of))
     table = teacher.search_table(cfg, path, seed=3, log=log).offsets
     want = table[0][list(MIRROR_PERM)] * torch.tensor(MIRROR_SIGN)
     assert "(kept)" in seen[3] and torch.equal(table[1], want) and not torch.equal(want, torch.zeros(26)), seen
@@ -236,7 +236,7 @@ def test_refinement_searches_a_weak_bin_again_from_its_offset_and_resumes_exactl
         cfg, path, log, seen = _synthetic_search(monkeypatch, tmp, stop_after=stop_after, mirror_target=True)
         cfg = apply_overrides(cfg, ["teacher.refine_below=0.9", "teacher.refine_rounds=40",
                                     "teacher.refine_starts=1", "teacher.mirror=false"])
-        monkeypatch.setattr(teacher, "_wins", _wins_unless_bin_1_searched(_plain_wins))
+        monkeypatch.setattr("astrostab.teacher.search.wins_of", _wins_unless_bin_1_searched(_plain_wins))
         return cfg, path, log, seen
 
     cfg, path, log, seen = run(tmp_path)
@@ -254,7 +254,8 @@ def test_refinement_searches_a_weak_bin_again_from_its_offset_and_resumes_exactl
     with pytest.raises(KeyboardInterrupt):
         teacher.search_table(cfg, path2, seed=3, log=log2)
     assert teacher.load_table(path2).refined == [0], "killed during bin 1's refinement, before it was saved"
-    monkeypatch.setattr(teacher, "_wins", _plain_wins)  # bin 1's search result is in the file: no more refusals
+    # bin 1's search result is in the file: no more refusals
+    monkeypatch.setattr("astrostab.teacher.search.wins_of", _plain_wins)
     assert torch.equal(teacher.search_table(cfg, path2, seed=3, log=lambda m: None).offsets, table)
 
 
@@ -273,7 +274,7 @@ def test_the_loop_refinement_searches_a_weak_bin_again_with_the_feedback_and_res
         fit = -((actions - target[b]) ** 2).sum(1)
         return fit > -0.5, fit
 
-    monkeypatch.setattr(teacher, "_hold", hold)
+    monkeypatch.setattr("astrostab.teacher.rollouts.hold", hold)
     table = teacher.TiltTable(torch.zeros(6, 26), 25.0, 25.0, feedback=fb, damping=0.3)
     seen = []
     path = tmp_path / teacher.LOOP_FILE
@@ -295,7 +296,7 @@ def test_the_loop_refinement_searches_a_weak_bin_again_with_the_feedback_and_res
     assert torch.equal(teacher.refine_in_loop(cfg, table, killed / teacher.LOOP_FILE, seed=3, log=lambda m: None), out)
 
 
-_plain_wins = teacher._wins
+_plain_wins = teacher.wins_of
 
 
 def _wins_unless_bin_1_searched(wins):
@@ -346,7 +347,7 @@ def test_a_table_file_that_is_not_one_is_a_one_line_error(tmp_path):
 def test_a_fixed_target_task_takes_a_teacher_only_with_its_feedback_with_or_without_postures():
     for axes in ("teacher.axes=0,", "teacher.axes=,"):
         with pytest.raises(ConfigError, match=r"teacher\.enabled.*feedback_gain must be > 0"):
-            apply_overrides(cpu("reorient"), ["teacher.enabled=true", axes, "teacher.feedback_gain=0"])
+            tasks.check(apply_overrides(cpu("reorient"), ["teacher.enabled=true", axes, "teacher.feedback_gain=0"]))
     cfg = apply_overrides(cpu("reorient"), ["teacher.enabled=true", "teacher.axes=,", "teacher.feedback_gain=1"])
     assert cfg.teacher.axes == ()
     cfg = apply_overrides(cpu("reorient"), ["teacher.enabled=true", "teacher.axes=0,1", "teacher.feedback_gain=1"])
@@ -355,7 +356,7 @@ def test_a_fixed_target_task_takes_a_teacher_only_with_its_feedback_with_or_with
 
 def test_the_env_keeps_each_episodes_start_attitude_and_a_start_table_reads_it():
     for task in ("stabilize", "reorient"):
-        env = StabilizeEnv(cpu(task).env, num_envs=3, seed=2, task=task)
+        env = make_env(task, cfg=cpu(task).env, num_envs=3, seed=2)
         try:
             env.curriculum.pin("final")
             env.reset()
@@ -377,24 +378,24 @@ def test_the_env_keeps_each_episodes_start_attitude_and_a_start_table_reads_it()
 
 def test_a_closed_loop_search_rolls_out_its_offsets_with_the_feedback_of_the_state():
     cfg = cpu("reorient")
-    env = StabilizeEnv(cfg.env, num_envs=2, seed=4, task="reorient")
+    env = make_env("reorient", cfg=cfg.env, num_envs=2, seed=4)
     try:
         env.curriculum.pin("final")
         env.reset()
-        from astrostab.env.observations import relative_orientation
+        from astrostab.envs.observations import relative_orientation
 
         a = torch.full((2, 26), 0.2)
-        assert teacher._closed_loop(env, a, None) is a, "no loop: the constant actions themselves"
+        assert teacher.closed_loop(env, a, None) is a, "no loop: the constant actions themselves"
         gain = torch.zeros(26, 3)
         gain[3, 1] = 4.0
-        policy = teacher._closed_loop(env, a, (gain, 0.5))
+        policy = teacher.closed_loop(env, a, (gain, 0.5))
         s = env.state
         want = (a + (teacher.attitude_error_vector(relative_orientation(s)) + 0.5 * s.base_ang_vel) @ gain.T)
         assert torch.equal(policy(None), want.clamp(-1.0, 1.0)) and not torch.equal(policy(None), a)
         q, v = torch.as_tensor(env.sim.qpos).clone(), torch.as_tensor(env.sim.qvel).clone()
-        open_loop = teacher._run(env, q, v, a)
-        closed = teacher._run(env, q, v, a, (gain, 0.5))
-        assert torch.equal(teacher._run(env, q, v, a, (torch.zeros(26, 3), 0.5))[1], open_loop[1]), "zero gain"
+        open_loop = teacher.run_held(env, q, v, a)
+        closed = teacher.run_held(env, q, v, a, (gain, 0.5))
+        assert torch.equal(teacher.run_held(env, q, v, a, (torch.zeros(26, 3), 0.5))[1], open_loop[1]), "zero gain"
         assert not torch.equal(closed[1], open_loop[1]), "the feedback changes the rollouts a candidate is judged by"
     finally:
         env.close()
@@ -417,10 +418,10 @@ def test_a_fixed_target_stage_identifies_the_feedback_first_and_searches_start_p
         assert loop is not None and loop[0] is gain and loop[1] == 0.4
         return real_search(cfg, path, seed, log, loop)
 
-    monkeypatch.setattr(teacher, "identify_feedback", identified)
-    monkeypatch.setattr(teacher, "search_table", searched)
+    monkeypatch.setattr("astrostab.teacher.stage.identify_feedback", identified)
+    monkeypatch.setattr("astrostab.teacher.stage.search_table", searched)
     real_distill = teacher.distill
-    monkeypatch.setattr(teacher, "distill", lambda cfg, actor, table, seed, log=print: (
+    monkeypatch.setattr("astrostab.teacher.stage.distill", lambda cfg, actor, table, seed, log=print: (
         taught.append(table), real_distill(cfg, actor, table, seed, log))[1])
     run = tmp_path / "reo"
     assert main(["distill", "--task", "reorient", "--run-dir", str(run), *TINY_STAGE, "--set", "teacher.enabled=true",
@@ -462,11 +463,11 @@ def test_the_teachers_feedback_adds_a_linear_correction_of_the_attitude_error_th
     table.damping = 0.5
     assert torch.allclose(table(target, q_diff, spin)[0, 5], a[0, 5] - 2.0 * 0.5 * 0.1, atol=1e-6)
     cfg = cpu()
-    env = StabilizeEnv(cfg.env, num_envs=2, seed=5)
+    env = make_env(cfg=cfg.env, num_envs=2, seed=5)
     try:
         env.curriculum.pin("final")
         env.reset()
-        from astrostab.env.observations import relative_orientation
+        from astrostab.envs.observations import relative_orientation
 
         s = env.state
         assert torch.equal(table.act(s), table(s.target_quat, relative_orientation(s), s.base_ang_vel))
@@ -490,7 +491,7 @@ def test_identify_feedback_recovers_a_linear_response_from_paired_probes_and_reu
         own = torch.randn(n, 3).repeat_interleave(teacher.PROBES + 1, 0)
         return own + delta @ jac.T, torch.ones(env.num_envs, dtype=torch.bool)
 
-    monkeypatch.setattr(teacher, "_braced_error", braced)
+    monkeypatch.setattr("astrostab.teacher.identify._braced_error", braced)
     table = teacher.TiltTable(torch.zeros(30, 26), 5.0, 25.0)
     path, seen = tmp_path / teacher.FEEDBACK_FILE, []
     gain = teacher.identify_feedback(cfg, table, path, seed=1, log=seen.append)
@@ -504,7 +505,8 @@ def test_identify_feedback_recovers_a_linear_response_from_paired_probes_and_reu
     with pytest.raises(ValueError, match=r"not a teacher_feedback\.npz"):
         teacher.identify_feedback(cfg, table, path, seed=1)
     dead = torch.zeros(160, dtype=torch.bool)  # no start runs PROBE_STEPS under every probe
-    monkeypatch.setattr(teacher, "_braced_error", lambda env, table, delta: (torch.zeros(160, 3), dead))
+    monkeypatch.setattr("astrostab.teacher.identify._braced_error",
+                        lambda env, table, delta: (torch.zeros(160, 3), dead))
     with pytest.raises(ValueError, match=r"raise teacher\.feedback_starts"):
         teacher.identify_feedback(cfg, table, tmp_path / "none.npz", seed=1)
 
@@ -518,10 +520,10 @@ def test_the_stage_teaches_with_the_identified_feedback_and_the_student_keeps_it
         seen.append((path.name, cfg.teacher.feedback_gain))
         return gain
 
-    monkeypatch.setattr(teacher, "identify_feedback", identified)
+    monkeypatch.setattr("astrostab.teacher.stage.identify_feedback", identified)
     taught = []
     real_distill = teacher.distill
-    monkeypatch.setattr(teacher, "distill", lambda cfg, actor, table, seed, log=print: (
+    monkeypatch.setattr("astrostab.teacher.stage.distill", lambda cfg, actor, table, seed, log=print: (
         taught.append((table.feedback, table.damping)), real_distill(cfg, actor, table, seed, log))[1])
     run = tmp_path / "fb"
     assert main(["distill", "--run-dir", str(run), *TINY_STAGE, "--set", "teacher.feedback_gain=2",

@@ -9,12 +9,12 @@ import pytest
 import torch
 from torch.testing import assert_close
 
-from astrostab.env import terminations as term
-from astrostab.env.curriculum import level_params
-from astrostab.env.math import quat_angle_diff, quat_from_axis_angle, quat_mul
-from astrostab.env.state import MdpState, allocate
+from astrostab.envs import terminations as term
+from astrostab.envs.config import CurriculumCfg, TerminationCfg
+from astrostab.envs.curriculum import level_params
+from astrostab.envs.math import quat_angle_diff, quat_from_axis_angle, quat_mul
+from astrostab.envs.state import MdpState, allocate
 from astrostab.robot import CAPSULE_INTERIOR_M
-from astrostab.tasks.config import CurriculumCfg, TerminationCfg
 
 IDENTITY = torch.tensor([1.0, 0.0, 0.0, 0.0])
 

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from astrostab.cli import main
+from astrostab.tasks import make_env
 from astrostab.train.checkpoint import checkpoints_in, load_checkpoint
 
 TINY = ["--set", "runner.num_steps_per_env=8", "--set", "runner.save_interval=1", "--num-envs", "4"]
@@ -224,8 +225,8 @@ def test_shipped_policy_loads_with_a_complete_config(name):
     import warnings
 
     from astrostab.cli import _shipped
-    from astrostab.eval.policy import load_policy
     from astrostab.robot import ASSETS
+    from astrostab.train.policy import load_policy
 
     path = _shipped("stabilize") if name == "demo" else ASSETS / name
     with warnings.catch_warnings():
@@ -236,13 +237,12 @@ def test_shipped_policy_loads_with_a_complete_config(name):
 
 
 def test_actor_output_gain_zero_starts_at_the_action_maps_centre():
-    from astrostab.env import StabilizeEnv
-    from astrostab.train.config import cpu
+    from astrostab.tasks import cpu, make_env
     from astrostab.train.runner import Runner
 
     cfg = cpu()
     cfg.runner.num_envs, cfg.policy.actor_output_gain = 4, 0.0
-    env = StabilizeEnv(cfg.env, num_envs=4, seed=0)
+    env = make_env(cfg=cfg.env, num_envs=4, seed=0)
     try:
         runner = Runner(env, cfg, log_dir=None)
         obs = env.get_observations()
@@ -333,13 +333,12 @@ def test_stored_transition_keeps_the_observation_the_action_was_taken_on():
     import contextlib
     import io
 
-    from astrostab.env import StabilizeEnv
-    from astrostab.train.config import cpu
+    from astrostab.tasks import cpu
     from astrostab.train.runner import Runner
 
     cfg = cpu("stabilize")
     cfg.runner.num_envs, cfg.runner.num_steps_per_env = 4, 4
-    env = StabilizeEnv(cfg.env, num_envs=4, seed=0)
+    env = make_env(cfg=cfg.env, num_envs=4, seed=0)
     with contextlib.redirect_stdout(io.StringIO()):
         alg = Runner(env, cfg, log_dir=None).alg
     obs = env.get_observations()

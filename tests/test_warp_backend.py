@@ -15,13 +15,12 @@ import pytest
 import torch
 
 from astrostab.config import ConfigError, apply_overrides
-from astrostab.env import StabilizeEnv
-from astrostab.env.terminations import REASONS
+from astrostab.envs.terminations import REASONS
 from astrostab.robot import load_model, nominal_qpos, resolve_index
 from astrostab.sim import make_sim
 from astrostab.sim.rollout import RolloutSim
 from astrostab.sim.warp import WarpSim, warp_device
-from astrostab.train.config import cpu
+from astrostab.tasks import cpu, make_env
 
 N, SEED, LEVEL = 8, 5, 21
 
@@ -34,7 +33,7 @@ def pair():
     envs = []
     for backend in ("rollout", "warp"):
         c = apply_overrides(cfg, [f"env.sim.backend={backend}", "env.sim.num_threads=1"])
-        env = StabilizeEnv(c.env, num_envs=N, seed=SEED)
+        env = make_env(cfg=c.env, num_envs=N, seed=SEED)
         env.curriculum.pin(LEVEL)
         env.reset()
         envs.append(env)

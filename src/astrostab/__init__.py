@@ -22,38 +22,35 @@ if "torch" not in sys.modules and "OMP_WAIT_POLICY" not in os.environ:
     os.environ.setdefault("GOMP_SPINCOUNT", GOMP_SPINCOUNT)
 
 
-def make_env(
-    task: str = "stabilize",
-    num_envs: int = 1,
-    seed: int = 0,
-    device: str = "cpu",
-    cfg=None,
-    preset: str | None = None,
-    overrides: list[str] | tuple[str, ...] = (),
-):
-    """A task's batched env (rsl_rl VecEnv) with the env config of `preset` (default: the task's recipe, `cpu`)
-    and `key=value` overrides of it (`sim.substeps=10`); `cfg` (an EnvCfg) replaces both."""
-    from astrostab.env import StabilizeEnv
-    from astrostab.tasks import get_task
+def make_env(task: str = "stabilize", num_envs: int = 1, seed: int = 0, device: str = "cpu", cfg=None,
+             preset: str | None = None, overrides: list[str] | tuple[str, ...] = ()):
+    """A task's batched env (rsl_rl VecEnv): `astrostab.tasks.make_env`, imported on first use so that
+    `import astrostab` (and any layer below the tasks) loads no task."""
+    from astrostab.tasks import make_env as task_env
 
-    t = get_task(task)
-    if cfg is None:
-        cfg = t.train_cfg(preset, [f"env.{o}" for o in overrides]).env
-    return StabilizeEnv(cfg, num_envs=num_envs, seed=seed, device=device, task=t.name)
+    return task_env(task, num_envs=num_envs, seed=seed, device=device, cfg=cfg, preset=preset, overrides=overrides)
+
+
+def gym_id(task: str) -> str:
+    """The Gymnasium id of a task folder: `astrostab/<Name>-v0`."""
+    return f"astrostab/{task.capitalize()}-v0"
 
 
 def _register_gymnasium() -> None:
-    """`gymnasium.make_vec("astrostab/Stabilize-v0")` and `"astrostab/Reorient-v0"` once astrostab is imported
-    (string entry points: registering imports neither torch nor MuJoCo)."""
+    """`gymnasium.make_vec("astrostab/Stabilize-v0")` etc. once astrostab is imported: one id per task folder,
+    found on disk, so that registering imports no task (nor torch, nor MuJoCo)."""
+    import pkgutil
+    from pathlib import Path
+
     import gymnasium
 
-    from astrostab.tasks import TASKS
-
-    for task in TASKS.values():
-        if task.gym_id not in gymnasium.registry:
-            gymnasium.register(task.gym_id, vector_entry_point="astrostab.env.gym:make_vec", kwargs={"task": task.name})
+    folder = Path(__file__).parent / "tasks"
+    for info in pkgutil.iter_modules([str(folder)]):
+        if info.ispkg and gym_id(info.name) not in gymnasium.registry:
+            gymnasium.register(gym_id(info.name), vector_entry_point="astrostab.tasks:make_vec",
+                               kwargs={"task": info.name})
 
 
 _register_gymnasium()
 
-__all__ = ["__version__", "make_env"]
+__all__ = ["__version__", "gym_id", "make_env"]

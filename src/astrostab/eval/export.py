@@ -18,9 +18,8 @@ import numpy as np
 import onnx
 import torch
 
-from astrostab.env.curriculum import final_level, level_params
-from astrostab.env.observations import ACTOR_FRAME_DIM
-from astrostab.eval.policy import load_policy
+from astrostab.envs.curriculum import final_level, level_params
+from astrostab.envs.observations import ACTOR_FRAME_DIM
 from astrostab.robot import (
     CAPSULE_INTERIOR_M,
     HOME_KEY,
@@ -33,6 +32,7 @@ from astrostab.robot import (
 )
 from astrostab.tasks import get_task
 from astrostab.train.config import TrainCfg
+from astrostab.train.policy import load_policy
 
 ONNX_OPSET = 18
 CONTRACT_VERSION = 2
@@ -44,10 +44,8 @@ ONNX_CONTRACT_KEY = "astrostab_contract"
 """metadata_props key of policy.onnx holding the same JSON as policy_contract.json."""
 COLLISION_GEOMS = ("head", "chest", "pelvis")
 """Termination 1 (collision): these robot geoms touching a geom of the world body (the capsule)."""
-END_PRIORITY = ("diverged", "collision", "out_of_bounds", "overspeed", "orientation_deviation", "success", "time_out")
-"""Where several end reasons hold in the same step, the first listed wins (`StabilizeEnv._terminations`)."""
 
-# (name, start, stop, unit, meaning): the Table 1 actor frame as astrostab.env.observations.actor_frame writes it
+# (name, start, stop, unit, meaning): the Table 1 actor frame as astrostab.envs.observations.actor_frame writes it
 FRAME_LAYOUT: tuple[tuple[str, int, int, str, str], ...] = (
     ("joint_pos", 0, 26, "rad", "qpos[7:] - joints.obs_offset_rad (joint mid-range), joints.names order"),
     ("joint_vel", 26, 52, "rad/s", "qvel[6:], joints.names order"),
@@ -161,7 +159,7 @@ def task(cfg: TrainCfg) -> dict[str, Any]:
         "ang_vel_judge": "window_mean",  # ||w|| of eq. (1): its mean over the dwell window
         "ang_vel_max_radps": tc.ang_vel_max_radps,
         "collision_geoms": list(COLLISION_GEOMS),
-        "end_priority": list(END_PRIORITY),
+        "end_priority": list(get_task(cfg.task).mdp.end_priority),  # the first that holds wins
     }
 
 

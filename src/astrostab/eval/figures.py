@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib
@@ -20,12 +21,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from astrostab.env import StabilizeEnv
-from astrostab.env.math import quat_from_axis_angle, quat_mul
-from astrostab.env.terminations import REASONS
-from astrostab.eval.policy import deterministic_actions
+from astrostab.envs import AstroEnv
+from astrostab.envs.math import quat_from_axis_angle, quat_mul
+from astrostab.envs.terminations import REASONS
 from astrostab.eval.protocol import eval_env_cfg
+from astrostab.tasks import make_env
 from astrostab.train.config import TrainCfg
+from astrostab.train.policy import deterministic_actions
 
 
 def _save(fig, out_png: Path) -> Path:
@@ -104,8 +106,9 @@ def attitude_deviation_deg(base_quat: np.ndarray, target_quat: np.ndarray) -> np
     return np.degrees(2.0 * np.arccos(dot))
 
 
-def figure3(episode_npz: Path, out_png: Path, thresholds: dict | None = None) -> Path:
-    """Figure 3: |v|, |w| and attitude deviation vs time for one forward run, with the eq. (1) thresholds."""
+def figure3(episode_npz: Path, out_png: Path, thresholds: dict | None = None, label: str | None = None) -> Path:
+    """Figure 3: |v|, |w| and attitude deviation vs time for one forward run, with the eq. (1) thresholds;
+    `label` names the run in the title ("stabilize, seed 42, episode 0"), so it can be matched to its video."""
     with np.load(episode_npz) as ep:
         t = ep["t"]
         lin = np.linalg.norm(ep["base_lin_vel"], axis=-1)
@@ -118,16 +121,17 @@ def figure3(episode_npz: Path, out_png: Path, thresholds: dict | None = None) ->
         (att, "attitude dev. [deg]", "attitude_min_deg", "tab:green"),
     ]
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
-    for ax, (y, label, key, color) in zip(axes, panels, strict=True):
+    for ax, (y, ylabel, key, color) in zip(axes, panels, strict=True):
         ax.plot(t, y, color=color, lw=1.3)
         if thresholds and thresholds.get(key) is not None:
             ax.axhline(float(thresholds[key]), color="k", ls="--", lw=1.0, label=f"threshold {thresholds[key]:g}")
             ax.legend(loc="upper right", fontsize=8)
-        ax.set_ylabel(label)
+        ax.set_ylabel(ylabel)
         ax.set_ylim(bottom=0.0)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time [s]")
-    fig.suptitle("Forward run (Figure 3)" + (f": {reason}" if reason else ""))
+    title = "Forward run (Figure 3)" + (f", {label}" if label else "")
+    fig.suptitle(title + (f": {reason}" if reason else ""))
     fig.tight_layout()
     return _save(fig, Path(out_png))
 
@@ -156,7 +160,7 @@ def robustness_map(grid: dict, out_png: Path) -> Path:
 
 
 def _override_starts(
-    env: StabilizeEnv, speed: float, tilt_deg: float, gen: torch.Generator
+    env: AstroEnv, speed: float, tilt_deg: float, gen: torch.Generator
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Give every env the cell's speed (random direction) and tilt (random x/y/z axis, random sign).
 
@@ -170,9 +174,9 @@ def _override_starts(
     sign = torch.where(torch.rand(n, generator=gen) < 0.5, -1.0, 1.0).to(torch.float64)
     unit = torch.nn.functional.one_hot(axis, 3).to(torch.float64)
     tilt = quat_from_axis_angle(unit, sign * math.radians(tilt_deg))
-    target = torch.tensor(env.task.target.quat_wxyz, dtype=torch.float64).expand(n, 4)
+    target = torch.tensor(env.mdp.target.quat_wxyz, dtype=torch.float64).expand(n, 4)
     quat = quat_mul(target, tilt)  # tilted by exactly the cell's tilt from the fixed target
-    if env.task.target.mode == "start":  # the episode holds the attitude it starts in
+    if env.mdp.target.mode == "start":  # the episode holds the attitude it starts in
         env.state.target_quat.copy_(quat)
     state = env.sim.state  # (n, nstate) numpy; basic slices below are views into it
     state[:, idx.qpos][:, 3:7] = quat.numpy()
@@ -184,6 +188,16 @@ def _override_starts(
     return axis, touching
 
 
+ROBUSTNESS_CELL_S = (0.5, 0.15)
+"""Seconds per robustness cell, fixed + per episode (the shipped policy at the final level on a busy 2-core host)."""
+
+
+def robustness_estimate_s(cells: int, episodes_per_cell: int) -> float:
+    """Rough wall time of `robustness_grid` (said before it starts, so a user knows what the wait is)."""
+    fixed, per_episode = ROBUSTNESS_CELL_S
+    return 1.0 + cells * (fixed + per_episode * episodes_per_cell)
+
+
 def robustness_grid(
     cfg: TrainCfg,
     actor,
@@ -191,18 +205,20 @@ def robustness_grid(
     tilts: list[float] | tuple[float, ...],
     episodes_per_cell: int,
     seed: int = 0,
+    progress: Callable[[int, int, float, float, float], None] | None = None,
 ) -> dict:
     """Success rate per (initial speed, tilt) cell at the final curriculum level; `actor=None` is the zero policy.
 
     One batched env of `episodes_per_cell` worlds runs every cell. Each cell starts from the same
     seeded starts and random directions/axes (common random numbers), so cells differ only in
     speed and tilt. Each world's first episode counts; later auto-reset episodes are ignored.
+    `progress(cells_done, cells, speed, tilt, success_rate)` is called after every cell.
     """
     if episodes_per_cell < 1:
         raise ValueError(f"episodes_per_cell must be >= 1, got {episodes_per_cell}")
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # see protocol.evaluate: idle OpenMP workers starve the simulator
-    env = StabilizeEnv(eval_env_cfg(cfg.env), num_envs=episodes_per_cell, seed=seed, task=cfg.task)
+    env = make_env(cfg.task, cfg=eval_env_cfg(cfg.env), num_envs=episodes_per_cell, seed=seed)
     try:
         env.curriculum.pin("final")
         n = env.num_envs
@@ -230,6 +246,9 @@ def robustness_grid(
                 row_s.append(float((first == success_idx).float().mean()))
                 row_c.append(float(touching.float().mean()))
                 row_r.append({r: int((first == i).sum()) for i, r in enumerate(REASONS)})
+                if progress is not None:
+                    cells_done = len(success) * len(tilts) + len(row_s)
+                    progress(cells_done, len(lin_speeds) * len(tilts), float(speed), float(tilt), row_s[-1])
             success.append(row_s)
             contact.append(row_c)
             reasons.append(row_r)

@@ -16,11 +16,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from astrostab.env import StabilizeEnv
-from astrostab.env.terminations import REASONS
-from astrostab.eval.policy import deterministic_actions
-from astrostab.tasks.config import EnvCfg
+from astrostab.envs import AstroEnv
+from astrostab.envs.config import EnvCfg
+from astrostab.envs.terminations import REASONS
+from astrostab.tasks import make_env
 from astrostab.train.config import TrainCfg
+from astrostab.train.policy import deterministic_actions
 
 PAPER_SEEDS = (42, 603, 9049)
 """Table 3 seeds (the text's 663 is a typo of the table's 603)."""
@@ -37,9 +38,9 @@ def eval_env_cfg(env_cfg: EnvCfg) -> EnvCfg:
     return out
 
 
-def make_eval_env(cfg: TrainCfg, seed: int, level: int | str, max_level_reached: int) -> StabilizeEnv:
+def make_eval_env(cfg: TrainCfg, seed: int, level: int | str, max_level_reached: int) -> AstroEnv:
     """A single env with the curriculum pinned at `level` ("final", "max-reached" or an int)."""
-    env = StabilizeEnv(eval_env_cfg(cfg.env), num_envs=1, seed=seed, task=cfg.task)
+    env = make_env(cfg.task, cfg=eval_env_cfg(cfg.env), num_envs=1, seed=seed)
     env.curriculum.max_level_reached = max_level_reached
     env.curriculum.pin(level)
     env.reset()
@@ -49,7 +50,7 @@ def make_eval_env(cfg: TrainCfg, seed: int, level: int | str, max_level_reached:
 class _Recorder:
     """Collects one episode's base states; written as .npz when the episode ends."""
 
-    def __init__(self, env: StabilizeEnv):
+    def __init__(self, env: AstroEnv):
         self.env = env
         self.rows: list[tuple] = []
         self.target: np.ndarray | None = None
@@ -84,7 +85,7 @@ class _Recorder:
 
 
 def run_seed(
-    env: StabilizeEnv, actor, episodes: int, record_dir: Path | None = None, tag: str = ""
+    env: AstroEnv, actor, episodes: int, record_dir: Path | None = None, tag: str = ""
 ) -> dict:
     """Run `episodes` forward runs; returns counts of successes and end reasons."""
     reasons = dict.fromkeys(REASONS, 0)

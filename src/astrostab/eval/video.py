@@ -1,18 +1,17 @@
 """Videos of forward runs (offscreen, headless with MUJOCO_GL=egl) and a live viewer for desktops.
 
 The env steps its worlds inside `mujoco.rollout`, so nothing it holds is renderable; each frame
-copies world 0's qpos into a private MjData and runs mj_forward. The policy runs at 100 Hz and the
+copies world 0's state into a private MjData and runs mj_forward. The policy runs at 100 Hz and the
 video at 50 fps, so every other step is rendered.
 
-Camera: the scene's "track" camera sits inside the capsule and, with the near wall hidden, half of
-its frame is the void behind that wall; when the robot drifts aft it ends up behind the aft wall.
-The default "follow" is a free camera outside the hidden right wall (wall_right, geom group 3)
-that keeps the robot's centre of mass centred: distance 3 m, azimuth 100 deg, elevation -15 deg.
-Any named model camera ("track", "side") or an mujoco.MjvCamera can be passed instead.
+Camera and contact markers: see astrostab.render. The default "follow" camera sits outside the hidden
+right wall, level at the capsule's mid-height, and keeps floor and ceiling in frame, so every brace of
+hands and feet is in the picture, drawn with its contact points and force arrows.
 """
 
 from __future__ import annotations
 
+import copy
 import os
 import time
 from collections.abc import Callable
@@ -21,80 +20,16 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import torch
-from PIL import Image, ImageDraw, ImageFont
 
-from astrostab.env import StabilizeEnv
-from astrostab.env.terminations import REASONS
-from astrostab.eval.policy import deterministic_actions
-
-FOLLOW = {"distance": 3.0, "azimuth": 100.0, "elevation": -15.0}
-"""The default free camera, relative to the robot's centre of mass."""
-
-HIDDEN_GROUP = 3
-"""Geom group of wall_right, the wall between the follow camera and the robot."""
-
-
-def follow_camera(lookat: np.ndarray | None = None) -> mujoco.MjvCamera:
-    """A free camera looking into the capsule through the hidden right wall."""
-    cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    cam.distance, cam.azimuth, cam.elevation = FOLLOW["distance"], FOLLOW["azimuth"], FOLLOW["elevation"]
-    if lookat is not None:
-        cam.lookat[:] = lookat
-    return cam
-
-
-def _scene_option() -> mujoco.MjvOption:
-    opt = mujoco.MjvOption()
-    opt.geomgroup[HIDDEN_GROUP] = 0  # the near wall would hide the robot from an outside camera
-    return opt
+from astrostab.envs import AstroEnv
+from astrostab.envs.terminations import REASONS
+from astrostab.render import HIDDEN_GROUP, FrameMaker
+from astrostab.train.policy import deterministic_actions
 
 
 def _attitude_deg(quat: torch.Tensor, target: torch.Tensor) -> float:
     dot = float(torch.abs(torch.sum(quat * target)).clamp(0.0, 1.0))
     return float(np.degrees(2.0 * np.arccos(dot)))
-
-
-def _overlay(frame: np.ndarray, lines: list[str]) -> np.ndarray:
-    """Draw the text lines top-left on a dark box so they read on any background."""
-    img = Image.fromarray(frame)
-    draw = ImageDraw.Draw(img)
-    font = ImageFont.load_default()
-    boxes = [draw.textbbox((0, 0), line, font=font) for line in lines]
-    line_h = max(b[3] - b[1] for b in boxes) + 4
-    width = max(b[2] - b[0] for b in boxes) + 12
-    draw.rectangle((4, 4, 4 + width, 8 + line_h * len(lines)), fill=(0, 0, 0))
-    for k, line in enumerate(lines):
-        draw.text((10, 7 + k * line_h), line, fill=(255, 255, 255), font=font)
-    return np.asarray(img)
-
-
-class FrameMaker:
-    """Renders world states of one env's model with the chosen camera and the text overlay."""
-
-    def __init__(self, env: StabilizeEnv, width: int, height: int, camera: str | mujoco.MjvCamera, fast: bool):
-        self.model = env.model
-        self.data = mujoco.MjData(env.model)
-        self.renderer = mujoco.Renderer(env.model, height=height, width=width)
-        if fast:  # shadow maps dominate on software OpenGL (llvmpipe): ~0.8 s -> ~0.03 s a frame
-            self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-        self.option = _scene_option()
-        self.follow = camera == "follow"
-        self.camera = follow_camera() if self.follow else camera
-        self.torso = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, "torso")
-
-    def render(self, qpos: np.ndarray, lines: list[str]) -> np.ndarray:
-        self.data.qpos[:] = qpos
-        mujoco.mj_forward(self.model, self.data)
-        if self.follow:
-            self.camera.lookat[:] = self.data.subtree_com[self.torso]
-        self.renderer.update_scene(self.data, camera=self.camera, scene_option=self.option)
-        frame = self.renderer.render()
-        return _overlay(frame, lines) if lines else frame
-
-    def close(self) -> None:
-        self.renderer.close()
 
 
 def _text(t: float, lin: float, ang: float, att: float, end: str | None = None) -> list[str]:
@@ -104,8 +39,13 @@ def _text(t: float, lin: float, ang: float, att: float, end: str | None = None) 
     return lines
 
 
+def episode_label(label: str | None, episode: int) -> list[str]:
+    """The overlay's first line, which run this is ("stabilize, seed 42, episode 0"); none without a label."""
+    return [] if label is None else [f"{label}, episode {episode}"]
+
+
 def render_episode(
-    env_factory_or_env: StabilizeEnv | Callable[[], StabilizeEnv],
+    env_factory_or_env: AstroEnv | Callable[[], AstroEnv],
     actor,
     out_mp4: Path,
     episodes: int = 1,
@@ -115,17 +55,22 @@ def render_episode(
     camera: str | mujoco.MjvCamera = "follow",
     seed: int | None = 0,
     fast: bool = False,
+    label: str | None = None,
 ) -> Path:
     """Write an MP4 of `episodes` forward runs of world 0 (deterministic actions; zero policy if actor is None).
 
-    `seed` reseeds the env's start sampler so a video is reproducible; None keeps its state.
+    `seed` reseeds the env's start sampler and resets it, so a video is reproducible. None starts from the
+    env's current state without a reset: on a fresh `protocol.make_eval_env(cfg, s, ...)` the video then
+    shows the episodes that `protocol.evaluate` runs (and records) for seed s, episode 0 first.
+    `label` (e.g. "stabilize, seed 42") heads the overlay as "<label>, episode <k>", k counted from 0.
     `fast` drops shadows and reflections, for software OpenGL (headless machines without a GPU).
     The terminal state is rendered from extras["final_state"] (before the auto-reset) with the
-    end reason, held for half a second.
+    end reason, held for half a second; its contact forces are drawn with the last step's velocities
+    and actuator forces (final_state keeps positions only).
     """
     import imageio.v2 as imageio
 
-    owned = not isinstance(env_factory_or_env, StabilizeEnv)
+    owned = not isinstance(env_factory_or_env, AstroEnv)
     env = env_factory_or_env() if owned else env_factory_or_env
     out = Path(out_mp4)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -143,21 +88,25 @@ def render_episode(
         )
         if seed is not None:
             env.generator.manual_seed(seed)
-        obs, _ = env.reset()
+            obs, _ = env.reset()
+        else:
+            obs = env.get_observations()
         zero = torch.zeros(env.num_envs, env.num_actions)
         s = env.state
-        for _ in range(episodes):
+        for episode in range(episodes):
             target = s.target_quat[0].clone()  # per episode in task stabilize
+            head = episode_label(label, episode)
             steps = 0
             while True:
+                qpos, qvel, force = frames.world_state(0)  # kept each step: the end frame's forces
                 if steps % stride == 0:
-                    lines = _text(
+                    lines = head + _text(
                         steps * env.dt,
                         float(s.lin_speed[0]),
                         float(s.ang_speed[0]),
                         float(np.degrees(float(s.attitude_error[0]))),
                     )
-                    writer.append_data(frames.render(env.sim.qpos[0].numpy(), lines))
+                    writer.append_data(frames.render(qpos, lines, qvel, force))
                 actions = zero if actor is None else deterministic_actions(actor, obs)
                 obs, _, dones, extras = env.step(actions)
                 steps += 1
@@ -167,14 +116,14 @@ def render_episode(
             fin = {name: v[0] for name, v in extras["final_state"].items()}
             qpos = torch.cat([fin["base_pos"], fin["base_quat"], fin["joint_pos"]]).double().numpy()
             end = REASONS[int(env.reason[0])]
-            lines = _text(
+            lines = head + _text(
                 steps * env.dt,
                 float(fin["base_lin_vel"].norm()),
                 float(fin["base_ang_vel"].norm()),
                 _attitude_deg(fin["base_quat"], target),
                 end,
             )
-            last = frames.render(qpos, lines)
+            last = frames.render(qpos, lines, qvel, force)
             for _ in range(max(1, fps // 2)):
                 writer.append_data(last)
         writer.close()
@@ -192,7 +141,7 @@ def render_episode(
     return out
 
 
-def open_viewer(env: StabilizeEnv, actor, realtime: bool = True) -> None:
+def open_viewer(env: AstroEnv, actor, realtime: bool = True) -> None:
     """Watch world 0 live in MuJoCo's viewer (desktops only); runs until the window is closed."""
     import mujoco.viewer
 
@@ -211,3 +160,33 @@ def open_viewer(env: StabilizeEnv, actor, realtime: bool = True) -> None:
             viewer.sync()
             if realtime:
                 time.sleep(max(0.0, env.dt - (time.perf_counter() - start)))
+
+
+def record_training_video(runner, run_dir: Path, iteration: int) -> Path:
+    """An MP4 of one deterministic episode of the current policy at the training level, into `run_dir/videos`,
+    and 8 of its frames to TensorBoard (`Video/episode`), as Isaac Lab's and mjlab's `--video` do."""
+    import imageio.v2 as imageio
+
+    from astrostab.eval.protocol import make_eval_env
+
+    env: AstroEnv = runner.env
+    level = env.curriculum.level
+    eval_env = make_eval_env(runner.train_cfg, 0, level, env.curriculum.max_level_reached)
+    actor = runner.alg.actor
+    if runner.device != "cpu":  # the eval env steps on the CPU: render with a CPU copy of the actor
+        actor = copy.deepcopy(actor).cpu()
+    was_training = actor.training
+    actor.eval()
+    try:
+        out = render_episode(eval_env, actor, run_dir / "videos" / f"it_{iteration:05d}.mp4", seed=0, fast=True,
+                             width=320, height=240)
+    finally:
+        actor.train(was_training)
+        eval_env.close()
+    writer = runner.logger.writer
+    if writer is not None and hasattr(writer, "add_images"):
+        frames = imageio.mimread(out, memtest=False)
+        pick = np.linspace(0, len(frames) - 1, 8).round().astype(int)
+        strip = np.stack([frames[i] for i in pick]).astype(np.float32) / 255.0
+        writer.add_images("Video/episode", strip, iteration, dataformats="NHWC")
+    return out

@@ -14,7 +14,7 @@ import torch
 
 
 class SimBackend(Protocol):
-    """What StabilizeEnv needs of a simulator; `astrostab.sim.rollout.RolloutSim` is the reference."""
+    """What AstroEnv needs of a simulator; `astrostab.sim.rollout.RolloutSim` is the reference."""
 
     num_worlds: int
     dt: float

@@ -1,4 +1,4 @@
-"""What makes a task: its target attitude, its presets, its shipped policy and its Gymnasium id."""
+"""What makes a task: its declared MDP, its presets (the whole recipe), its rules, its shipped policy."""
 
 from __future__ import annotations
 
@@ -6,34 +6,82 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
-from astrostab.config import apply_overrides
-from astrostab.train.config import RECIPES, TrainCfg
+from astrostab.config import ConfigError, apply_overrides
+from astrostab.envs.config import EnvCfg
+from astrostab.envs.env import AstroEnv
+from astrostab.envs.spec import MdpSpec, TargetAttitude
+from astrostab.tasks.recipes import paper
+from astrostab.train.config import TrainCfg
 
-
-@dataclass(frozen=True)
-class TargetAttitude:
-    """q_target of eq. (1): the attitude an episode starts in (`start`), or a fixed one (`fixed`, w x y z)."""
-
-    mode: Literal["start", "fixed"]
-    quat_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+TeacherMode = Literal["table_first", "feedback_first"]
+"""How a task's teacher stage is built (astrostab.teacher): a posture table searched open loop, then the
+attitude feedback identified on it (`table_first`, a target that moves with the start); or the feedback toward
+a fixed target first, then postures searched with it in the loop (`feedback_first`)."""
 
 
 @dataclass(frozen=True)
 class Task:
-    """One task on the shared robot, capsule and MDP: everything that differs between tasks lives here."""
+    """One task on the shared robot and capsule: everything that differs between tasks lives here."""
 
     name: str
     summary: str
-    target: TargetAttitude
+    mdp: MdpSpec
     gym_id: str
+    cpu: Callable[[], TrainCfg]
+    """The task's best recipe (the default preset)."""
     shipped_policy: str | None = None
     """The best policy of the task, relative to astrostab/assets (beside it, its .md card)."""
-    presets: dict[str, Callable[[str], TrainCfg]] = field(default_factory=lambda: dict(RECIPES))
+    teacher: TeacherMode | None = None
+    """The task's teacher stage (None: the task has none, and `teacher.enabled` is refused)."""
+    extra_presets: dict[str, Callable[[], TrainCfg]] = field(default_factory=dict)
     default_preset: str = "cpu"
+
+    @property
+    def target(self) -> TargetAttitude:
+        """q_target of eq. (1), as the task's MDP declares it."""
+        return self.mdp.target
+
+    @property
+    def presets(self) -> dict[str, Callable[[], TrainCfg]]:
+        """Preset name -> a fresh TrainCfg: `paper` (Table 8), `cpu` (the best recipe) and the task's own."""
+        return {"paper": lambda: paper(self.name), "cpu": self.cpu, **self.extra_presets}
 
     def train_cfg(self, preset: str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> TrainCfg:
         """A fresh, validated TrainCfg of `preset` (default: the task's best recipe) with `key=value` overrides."""
         name = preset or self.default_preset
         if name not in self.presets:
             raise ValueError(f"unknown preset {name!r} for task {self.name!r}; known presets: {sorted(self.presets)}")
-        return apply_overrides(self.presets[name](self.name), list(overrides))
+        cfg = apply_overrides(self.presets[name](), list(overrides))
+        self.check(cfg)
+        return cfg
+
+    def check(self, cfg: TrainCfg) -> None:
+        """The task's rules on a config, as ConfigErrors naming the key."""
+        if cfg.task != self.name:
+            raise ConfigError(f"config key 'task' = {cfg.task!r}, but this is task {self.name!r}")
+        tc = cfg.teacher
+        if tc.enabled and self.teacher is None:
+            raise ConfigError(f"config key 'teacher.enabled' is true, but task {self.name!r} has no teacher stage")
+        fixed = self.teacher == "feedback_first"  # a fixed target: only this order has a table to search
+        if tc.enabled and fixed and tc.order == "table_first":
+            raise ConfigError(f"config key 'teacher.order' is table_first, but task {self.name!r} has a fixed target: "
+                              "its postures are searched with the feedback in the loop (teacher.order=task)")
+        if tc.enabled and fixed and tc.feedback_gain == 0.0:
+            raise ConfigError(
+                f"config key 'teacher.enabled' is true, but task {self.name!r} has a fixed target: its teacher is "
+                "the feedback toward that target (with postures per start bin searched under it where teacher.axes "
+                "names axes), so teacher.feedback_gain must be > 0"
+            )
+        in_loop = fixed or tc.order == "feedback_first"
+        if tc.loop_refine and (in_loop or tc.feedback_gain == 0.0):
+            why = "the table is searched in the loop already" if in_loop else "teacher.feedback_gain is 0"
+            raise ConfigError(f"config key 'teacher.loop_refine' is true, but {why}: there is no open-loop table "
+                              "to refine with the feedback (set teacher.loop_refine=false)")
+
+    def teacher_order(self, cfg: TrainCfg) -> TeacherMode:
+        """The order of the stage `cfg` runs: `teacher.order`, or the task's own where that says `task`."""
+        return self.teacher if cfg.teacher.order == "task" else cfg.teacher.order
+
+    def make_env(self, cfg: EnvCfg, num_envs: int, seed: int = 0, device: str = "cpu") -> AstroEnv:
+        """The task's batched env (an rsl_rl VecEnv) of env config `cfg`."""
+        return AstroEnv(cfg, num_envs=num_envs, mdp=self.mdp, seed=seed, device=device)

@@ -1,8 +1,8 @@
-"""The training config (networks, PPO, runner) and the two recipes every task offers as presets.
+"""The training config: networks, PPO, runner and teacher stage (typed, range-checked), with no task logic.
 
-`paper` is Table 8 as written; `cpu` is the best recipe found for a 2-core CPU (the default). Every value of
-`cpu()` that differs from `paper()` is listed, with its reason, in docs/paper-map.md. Saved configs from older
-versions are read by `load_train_cfg`, which fills added keys and drops removed ones left at their defaults.
+The presets that fill it live with the tasks (`astrostab/tasks/recipes.py` and each task's folder), and a
+task's own rules on it are the task's `check`. Saved configs from older versions are read by `load_train_cfg`,
+which fills added keys and drops removed ones left at their defaults.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from astrostab.config import ConfigError, bounded, from_dict, to_dict
-from astrostab.tasks.config import EnvCfg, cpu_env, paper_env
+from astrostab.envs.config import EnvCfg
 
 
 @dataclass
@@ -125,6 +125,13 @@ class TeacherCfg:
 
     enabled: bool = False
     """Run the stage after PPO's last iteration; the student becomes the run's policy (model_student.pt)."""
+    order: Literal["task", "table_first", "feedback_first"] = "task"
+    """`task`: the order the task declares (astrostab.tasks.base.TeacherMode); `table_first`: postures searched
+    open loop, then the feedback identified on them; `feedback_first`: the feedback under the brace first, then
+    postures searched with it in the loop (a fixed target needs this order)."""
+    scale: float = bounded(1.0, 0.0, 1.0, open_lo=True)
+    """Fraction of the stage's sizes to run (bins, starts, candidates, rounds, DAgger); 1 is the recipe.
+    `astrostab train` sets it to the share of the preset's PPO budget that a smaller run asks for."""
     axes: tuple[int, ...] = bounded((0, 1, 2), 0, 2)
     """Start rotation axes searched (0 roll, 1 pitch, 2 yaw); a bin of an axis not searched keeps the brace."""
     bin_deg: float = bounded(5.0, 0.5, 90.0)
@@ -202,21 +209,7 @@ class TrainCfg:
     teacher: TeacherCfg = field(default_factory=TeacherCfg)
 
     def check(self, prefix: str) -> None:
-        from astrostab.tasks import TASKS
-
-        if self.task not in TASKS:
-            raise ConfigError(f"config key 'task' = {self.task!r}; allowed values {sorted(TASKS)}")
-        fixed = TASKS[self.task].target.mode != "start"
-        if self.teacher.enabled and fixed and self.teacher.feedback_gain == 0.0:
-            raise ConfigError(
-                f"config key 'teacher.enabled' is true, but task {self.task!r} has a fixed target: its teacher is "
-                "the feedback toward that target (with postures per start bin searched under it where teacher.axes "
-                "names axes), so teacher.feedback_gain must be > 0"
-            )
-        if self.teacher.loop_refine and (fixed or self.teacher.feedback_gain == 0.0):
-            why = "a fixed target's table is searched in the loop already" if fixed else "teacher.feedback_gain is 0"
-            raise ConfigError(f"config key 'teacher.loop_refine' is true, but {why}: there is no open-loop table "
-                              "to refine with the feedback (set teacher.loop_refine=false)")
+        """Rules across sections; a task's own rules are its `Task.check`."""
         if self.runner.device != "cpu" and self.env.sim.backend == "rollout":
             raise ConfigError(
                 f"config key 'runner.device' = {self.runner.device!r} needs 'env.sim.backend' = 'warp' "
@@ -233,37 +226,6 @@ class TrainCfg:
                 f"so 'ppo.schedule' must be 'fixed' (got '{self.ppo.schedule}')"
             )
 
-
-def paper(task: str = "stabilize") -> TrainCfg:
-    """Table 8 exactly: 4096 envs, 60 steps, 2 epochs, lr 1e-6, gamma 0.994, lambda 0.9, entropy 0.001."""
-    return TrainCfg(task=task, env=paper_env())
-
-
-def cpu(task: str = "stabilize") -> TrainCfg:
-    """The 2-core recipe: 256 envs started at the brace, small annealed noise capped by the level's v_min,
-    GAE's lambda at 1 and a critic that fits (unclipped value loss at its own rate); 75 iterations."""
-    cfg = TrainCfg(task=task, env=cpu_env())
-    r, p, a = cfg.runner, cfg.policy, cfg.ppo
-    r.num_envs, r.num_steps_per_env, r.max_iterations, r.save_interval = 256, 240, 75, 25
-    a.schedule, a.learning_rate, a.lam = "fixed", 3e-4, 1.0
-    a.use_clipped_value_loss, a.critic_learning_rate = False, 1e-3
-    p.init_std, p.final_std, p.std_anneal_iterations = 0.3, 0.2, 200
-    p.std_lin_vel_ratio, p.std_cap_scales_lr = 5.0, True
-    p.actor_output_gain = 0.0
-    t = cfg.teacher
-    t.enabled, t.feedback_damping_s = True, 0.3  # FB1
-    # D2R: refinement +8 of 150; yaw bins lost to the brace (C4 did not search them)
-    t.mirror, t.refine_below, t.axes = True, 0.85, (0, 1)
-    if task == "stabilize":
-        t.feedback_gain = 1.5  # D6: 134 of 150, D3 126
-        t.loop_refine = True  # D9: 141 of 150, D7 138
-    else:  # a fixed target: the feedback first, then postures per start bin searched with it (R4)
-        t.feedback_gain, t.feedback_starts = 6.0, 1024  # R2
-    return cfg
-
-
-RECIPES = {"paper": paper, "cpu": cpu}
-"""The presets every task offers: `recipe(task)` -> TrainCfg."""
 
 ADDED_KEYS = (
     "env.rewards.limb_wall_contact",
@@ -292,6 +254,8 @@ ADDED_KEYS = (
     "teacher.feedback_starts",
     "teacher.feedback_std",
     "teacher.loop_refine",
+    "teacher.scale",
+    "teacher.order",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 
@@ -407,6 +371,6 @@ def rsl_rl_dict(cfg: TrainCfg) -> dict[str, Any]:
         "algorithm": algorithm,
         "actor": model(p.actor_hidden_dims, stochastic=True),
         "critic": model(p.critic_hidden_dims, stochastic=False),
-        # the env already rejects non-finite rewards and observations (StabilizeEnv._check_outputs)
+        # the env already rejects non-finite rewards and observations (AstroEnv._check_outputs)
         "check_for_nan": False,
     }

@@ -3,22 +3,24 @@
 from __future__ import annotations
 
 import contextlib
-import copy
 import datetime
 import json
 import os
 import random
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
+from astrostab import teacher
 from astrostab.config import to_dict, validate
-from astrostab.env import StabilizeEnv
-from astrostab.train import teacher
+from astrostab.envs import AstroEnv
+from astrostab.tasks import check as check_task
+from astrostab.tasks import make_env
 from astrostab.train.checkpoint import (
     LATEST,
     CheckpointError,
@@ -28,6 +30,9 @@ from astrostab.train.checkpoint import (
     save_checkpoint,
 )
 from astrostab.train.config import TrainCfg, rsl_rl_dict
+
+STAGES = ("all", "ppo", "teacher")
+"""What `train` runs: both parts, PPO alone, or the teacher stage alone."""
 
 
 def git_commit() -> str:
@@ -71,7 +76,7 @@ def seed_everything(seed: int) -> None:
 class Runner(OnPolicyRunner):
     """OnPolicyRunner with astrostab checkpoints (env curriculum + RNG states, atomic, weights-only)."""
 
-    def __init__(self, env: StabilizeEnv, cfg: TrainCfg, log_dir: str | None, logger: str = "tensorboard",
+    def __init__(self, env: AstroEnv, cfg: TrainCfg, log_dir: str | None, logger: str = "tensorboard",
                  device: str = "cpu"):
         # Subnormal floats in Adam's moments made the PPO update 4x slower late in a run
         # (11.3 s vs 2.7 s for the same batch, exp04); flushing them to zero costs nothing.
@@ -144,42 +149,12 @@ def _last_row(path: Path) -> dict | None:
 def set_action_std(runner: Runner, iteration: int) -> None:
     """Apply the std schedule (and the rate that follows its cap) before `iteration` collects; the cap reads
     the level the iteration starts at."""
-    env: StabilizeEnv = runner.env  # type: ignore[assignment]
+    env: AstroEnv = runner.env  # type: ignore[assignment]
     runner.alg.apply_schedule(iteration, env.curriculum.params.lin_vel_min_mps)
 
 
-def record_video(runner: Runner, run_dir: Path, iteration: int) -> Path:
-    """An MP4 of one deterministic episode of the current policy at the training level, into `run_dir/videos`,
-    and 8 of its frames to TensorBoard (`Video/episode`), as Isaac Lab's and mjlab's `--video` do."""
-    import imageio.v2 as imageio
-
-    from astrostab.eval.protocol import make_eval_env
-    from astrostab.eval.video import render_episode
-
-    env: StabilizeEnv = runner.env  # type: ignore[assignment]
-    level = env.curriculum.level
-    eval_env = make_eval_env(runner.train_cfg, 0, level, env.curriculum.max_level_reached)
-    actor = runner.alg.actor
-    if runner.device != "cpu":  # the eval env steps on the CPU: render with a CPU copy of the actor
-        actor = copy.deepcopy(actor).cpu()
-    was_training = actor.training
-    actor.eval()
-    try:
-        out = render_episode(eval_env, actor, run_dir / "videos" / f"it_{iteration:05d}.mp4", seed=0, fast=True,
-                             width=320, height=240)
-    finally:
-        actor.train(was_training)
-        eval_env.close()
-    writer = runner.logger.writer
-    if writer is not None and hasattr(writer, "add_images"):
-        frames = imageio.mimread(out, memtest=False)
-        pick = np.linspace(0, len(frames) - 1, 8).round().astype(int)
-        strip = np.stack([frames[i] for i in pick]).astype(np.float32) / 255.0
-        writer.add_images("Video/episode", strip, iteration, dataformats="NHWC")
-    return out
-
-
-def _attach_metrics_file(runner: Runner, path: Path, verbose: bool, video_every: int = 0, write: bool = True) -> None:
+def _attach_metrics_file(runner: Runner, path: Path, verbose: bool, video_every: int = 0, write: bool = True,
+                         video: Callable[[Runner, Path, int], Path] | None = None) -> None:
     """Append one JSON line per iteration (flushed, fsynced) so a crash loses at most one line.
 
     With `write` false (a torchrun process other than the first) only the std schedule is applied.
@@ -188,7 +163,7 @@ def _attach_metrics_file(runner: Runner, path: Path, verbose: bool, video_every:
     one progress line per iteration instead.
     """
     original = runner.logger.log
-    env: StabilizeEnv = runner.env  # type: ignore[assignment]
+    env: AstroEnv = runner.env  # type: ignore[assignment]
     # a resumed run continues the clock and the step count of the rows it keeps
     last = _last_row(path)
     t_proc = time.time()
@@ -232,8 +207,8 @@ def _attach_metrics_file(runner: Runner, path: Path, verbose: bool, video_every:
         every = runner.train_cfg.runner.latest_interval
         if every and (kwargs["it"] + 1) % every == 0:
             runner.save(str(path.with_name(LATEST)))
-        if video_every and (kwargs["it"] + 1) % video_every == 0:
-            print(f"wrote {record_video(runner, path.parent, kwargs['it'] + 1)}", flush=True)
+        if video is not None and video_every and (kwargs["it"] + 1) % video_every == 0:
+            print(f"wrote {video(runner, path.parent, kwargs['it'] + 1)}", flush=True)
 
     runner.logger.log = log
 
@@ -279,10 +254,23 @@ def train(
     verbose: bool = False,
     video_every: int = 0,
     logger: str = "tensorboard",
+    video: Callable[[Runner, Path, int], Path] | None = None,
+    stage: str = "all",
 ) -> Runner:
     """Train with rsl_rl PPO; checkpoints, TensorBoard events and metrics.jsonl go to `run_dir` (and an MP4
-    every `video_every` iterations to `run_dir/videos`)."""
+    every `video_every` iterations to `run_dir/videos`, written by `video(runner, run_dir, iteration)`: eval's
+    `record_training_video`, passed in by the CLI so that training imports no evaluation code).
+
+    `stage`: `all` runs PPO, then the teacher stage where `teacher.enabled`; `ppo` stops after PPO; `teacher`
+    runs the stage alone on the run's last PPO checkpoint (`resume` must name a run that has one)."""
+    if stage not in STAGES:
+        raise ValueError(f"stage must be one of {STAGES}, got {stage!r}")
+    if stage == "teacher" and not resume:
+        raise ValueError("--stage teacher runs the teacher stage on a run's PPO checkpoint: pass --resume RUN_DIR")
+    if stage == "teacher" and not cfg.teacher.enabled:
+        raise ValueError("--stage teacher: the run's config has teacher.enabled=false (--set teacher.enabled=true)")
     validate(cfg)
+    check_task(cfg)  # the task's own rules (a teacher stage it lacks, ...)
     if logger == "wandb":  # rsl_rl builds its writer only when learning starts: fail now, not then
         import importlib.util
 
@@ -312,7 +300,7 @@ def train(
                 f.write(f"{git_commit()} (resumed)\n")
         else:
             (run_dir / "git_commit.txt").write_text(git_commit() + "\n")
-    env = StabilizeEnv(cfg.env, num_envs=cfg.runner.num_envs, seed=seed, device=device, task=cfg.task)
+    env = make_env(cfg.task, cfg=cfg.env, num_envs=cfg.runner.num_envs, seed=seed, device=device)
     with open(run_dir / ("rsl_rl.log" if rank == 0 else f"rsl_rl.rank{rank}.log"), "a") as f:
         quiet = contextlib.nullcontext() if verbose else contextlib.redirect_stdout(f)
         with quiet:  # its model summary: rsl_rl.log
@@ -326,14 +314,14 @@ def train(
         if rank == 0:
             _truncate_metrics(run_dir / "metrics.jsonl", runner.current_learning_iteration)
         print(f"resumed from {path} at iteration {runner.current_learning_iteration}", flush=True)
-    _attach_metrics_file(runner, run_dir / "metrics.jsonl", verbose, video_every, write=rank == 0)
+    _attach_metrics_file(runner, run_dir / "metrics.jsonl", verbose, video_every, write=rank == 0, video=video)
     if world > 1 and rank == 0:
         print(f"torchrun: {world} processes x {cfg.runner.num_envs} envs on cuda:0..{world - 1}", flush=True)
     set_action_std(runner, runner.current_learning_iteration)
     remaining = cfg.runner.max_iterations - runner.current_learning_iteration
-    if remaining > 0:
+    if remaining > 0 and stage != "teacher":
         runner.learn(remaining)
-    if cfg.teacher.enabled and rank == 0:
+    if cfg.teacher.enabled and rank == 0 and stage != "ppo":
         _, payload = latest_checkpoint(run_dir)  # PPO's last iteration: distil it unless that is done
         if teacher.current_student(run_dir, payload["iter"]) is None:
             teacher.run_stage(cfg, run_dir, payload, log=lambda m: print(m, flush=True))

@@ -1,15 +1,34 @@
 """Task `reorient` (the paper's future work, Section 5): stop the drift and spin and turn upright.
 
-The same robot, capsule, MDP and curriculum as `stabilize`; only q_target differs: upright and aligned with
-the capsule, so that at reset Δθ is the start tilt of Table 5 (up to 25°) and the robot must re-orient.
+The same robot, capsule, MDP terms and curriculum as `stabilize`; only q_target differs: upright and aligned
+with the capsule, so that at reset the attitude error is the start tilt of Table 5 (up to 25 deg).
 """
 
-from astrostab.tasks.base import TargetAttitude, Task
+import dataclasses
+
+from astrostab.envs.spec import TargetAttitude
+from astrostab.tasks.base import Task
+from astrostab.tasks.recipes import cpu_base
+from astrostab.tasks.stabilize.mdp import MDP as STABILIZE_MDP
+from astrostab.train.config import TrainCfg
+
+MDP = dataclasses.replace(STABILIZE_MDP, target=TargetAttitude("fixed", (1.0, 0.0, 0.0, 0.0)))
+
+
+def cpu() -> TrainCfg:
+    """The shared 2-core recipe with a strong feedback toward the fixed target first, identified on more
+    starts, then postures per start bin searched with it in the loop (docs/experiments.md)."""
+    cfg = cpu_base("reorient")
+    cfg.teacher.feedback_gain, cfg.teacher.feedback_starts = 6.0, 1024
+    return cfg
+
 
 TASK = Task(
     name="reorient",
     summary="stop the drift and spin and turn upright, capsule-aligned (the paper's future work)",
-    target=TargetAttitude("fixed", (1.0, 0.0, 0.0, 0.0)),
+    mdp=MDP,
     gym_id="astrostab/Reorient-v0",
+    cpu=cpu,
     shipped_policy="policies/reorient.pt",
+    teacher="feedback_first",
 )

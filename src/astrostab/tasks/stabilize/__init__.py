@@ -4,12 +4,27 @@ q_target is each episode's start attitude (docs/paper-map.md gives the paper's r
 the critic per episode, Section 5 lists reorientation as future work, Section 3.1 sets the objective).
 """
 
-from astrostab.tasks.base import TargetAttitude, Task
+from astrostab.tasks.base import Task
+from astrostab.tasks.recipes import cpu_base
+from astrostab.tasks.stabilize.mdp import MDP
+from astrostab.train.config import TrainCfg
+
+
+def cpu() -> TrainCfg:
+    """The shared 2-core recipe with the feedback on the open-loop table, whose weak bins are then searched
+    again with the feedback in the loop (docs/experiments.md)."""
+    cfg = cpu_base("stabilize")
+    cfg.teacher.feedback_gain = 1.5
+    cfg.teacher.loop_refine = True
+    return cfg
+
 
 TASK = Task(
     name="stabilize",
     summary="stop the drift and spin, keep the start attitude (the paper's task)",
-    target=TargetAttitude("start"),
+    mdp=MDP,
     gym_id="astrostab/Stabilize-v0",
+    cpu=cpu,
     shipped_policy="policies/stabilize.pt",
+    teacher="table_first",
 )

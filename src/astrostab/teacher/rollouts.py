@@ -1,0 +1,83 @@
+"""Batched rollouts from held starts: each env's first episode under a constant action or a closed loop."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import torch
+
+from astrostab.envs import AstroEnv
+from astrostab.envs.observations import relative_orientation
+from astrostab.envs.terminations import REASONS
+from astrostab.teacher.table import Loop, feedback_action
+
+SUCCESS = REASONS.index("success")
+
+def closed_loop(env: AstroEnv, actions: torch.Tensor, loop: Loop | None):
+    """The constant `actions`, or (where `loop` is given) a policy: those actions plus the feedback of the state."""
+    if loop is None:
+        return actions
+    feedback, damping = loop
+    s = env.state
+    return lambda obs: feedback_action(actions, relative_orientation(s), feedback, s.base_ang_vel, damping)
+
+def first_episodes(env: AstroEnv, actions: torch.Tensor | Callable[[dict], torch.Tensor]
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(won, fitness) of each env's first episode from its held start under its constant action (or a policy of
+    the observations). Fitness of a loss: -log of the smallest max(v / v_min, dtheta / theta_min, |w| / w_min) it
+    reached, plus its longest calm run as a fraction of the dwell window; a win scores 10 and more (earlier is
+    better)."""
+    n = env.num_envs
+    obs, _ = env.reset()
+    p, s = env.curriculum.params, env.state
+    v_min, th_min, w_min = p.lin_vel_min_mps, math.radians(p.attitude_min_deg), p.ang_vel_min_radps
+    ended = torch.zeros(n, dtype=torch.bool)
+    won = torch.zeros(n, dtype=torch.bool)
+    end_step = torch.zeros(n)
+    closest = torch.full((n,), math.inf)
+    calm = torch.zeros(n, dtype=torch.long)
+    for t in range(env.max_episode_length):
+        obs, _, dones, _ = env.step(actions(obs) if callable(actions) else actions)
+        live = ~ended
+        now = torch.stack([s.lin_speed / v_min, s.attitude_error / th_min, s.ang_speed / w_min], -1).amax(-1)
+        closest = torch.where(live, torch.minimum(closest, now), closest)
+        calm = torch.where(live, torch.maximum(calm, env.stable_steps), calm)
+        new = dones & live
+        won |= new & (env.reason == SUCCESS)
+        end_step[new] = t + 1
+        ended |= dones
+        if bool(ended.all()):
+            break
+    fit = -torch.log(closest) + calm.clamp_max(env.dwell_steps) / env.dwell_steps
+    return won, torch.where(won, 11.0 - end_step / env.max_episode_length, fit)
+
+def draw_pool(env: AstroEnv, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    env.hold_starts(None)
+    qs, vs = [], []
+    while sum(len(q) for q in qs) < n:
+        env.reset()
+        qs.append(torch.as_tensor(env.sim.qpos, dtype=torch.float64).cpu().clone())
+        vs.append(torch.as_tensor(env.sim.qvel, dtype=torch.float64).cpu().clone())
+    return torch.cat(qs)[:n], torch.cat(vs)[:n]
+
+def hold(env: AstroEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor, loop: Loop | None = None):
+    env.hold_starts(q, v)
+    return first_episodes(env, closed_loop(env, actions, loop))
+
+def run_held(env: AstroEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor, loop: Loop | None = None
+         ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(won, fitness) of any number of (start, constant action) pairs, in batches that fill the env."""
+    k, won, fit = env.num_envs, [], []
+    for s in range(0, len(q), k):
+        qq, vv, aa = q[s : s + k], v[s : s + k], actions[s : s + k]
+        pad = k - len(qq)
+        w, f = hold(env, torch.cat([qq, qq[:1].expand(pad, -1)]), torch.cat([vv, vv[:1].expand(pad, -1)]),
+                     torch.cat([aa, aa[:1].expand(pad, -1)]), loop)
+        won.append(w[: len(qq)])
+        fit.append(f[: len(qq)])
+    return torch.cat(won), torch.cat(fit)
+
+def wins_of(env: AstroEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor,
+          loop: Loop | None = None) -> torch.Tensor:
+    return run_held(env, q, v, actions, loop)[0]

@@ -1,0 +1,89 @@
+"""The teacher stage scales with the run, says what it will run and how long it may take, and runs alone."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from astrostab import teacher
+from astrostab.cli import main
+from astrostab.config import apply_overrides
+from astrostab.tasks import cpu
+
+
+def test_scale_one_is_the_recipe_and_a_small_scale_shrinks_every_size_but_keeps_the_bins_symmetric():
+    cfg = cpu()
+    assert teacher.scaled(cfg) is cfg
+    tiny = teacher.scaled(apply_overrides(cpu(), ["teacher.scale=0.001"])).teacher
+    full = cfg.teacher
+    assert tiny.population == 2 and tiny.rounds == 1 and tiny.dagger_rounds == 1 < full.dagger_rounds
+    assert tiny.pool < full.pool and tiny.feedback_starts < full.feedback_starts and tiny.dagger_steps < 600
+    max_deg = max(cfg.env.curriculum.euler_range_max_deg)
+    assert tiny.bin_deg * 2 == pytest.approx(2 * max_deg), "two bins per axis, mirror images of each other"
+    half = teacher.scaled(apply_overrides(cpu(), ["teacher.scale=0.5"])).teacher
+    assert half.population == 8 and half.rounds == 4 and half.bin_deg == pytest.approx(2 * max_deg / 5)
+
+
+@pytest.mark.parametrize(("task", "parts"), [
+    ("stabilize", ["search", "refine", "mirror", "identify", "loop refine", "dagger"]),
+    ("reorient", ["identify", "search", "refine", "mirror", "dagger"]),
+])
+def test_the_plan_lists_the_parts_the_task_runs_in_order_with_an_estimate(task, parts):
+    cfg = teacher.scaled(apply_overrides(cpu(task), ["teacher.scale=0.001"]))
+    plan = teacher.plan(cfg)
+    assert [p.name for p in plan] == parts
+    search = next(p for p in plan if p.name == "search")
+    # 2 axes x 2 bins, each 1 CEM round plus its held-out check (1 start of the brace, 1 of the offset)
+    assert (search.batches, search.worlds, search.steps) == (4 * 2, 2, 600)
+    seconds = {p.name: 1.0 for p in plan}
+    text = teacher.describe_plan(cfg, plan, seconds)
+    assert f"total        <= 0:{len(parts):02d}" in text and "teacher.scale" in text
+
+
+def test_the_estimate_is_each_parts_env_steps_times_a_measured_step_time(monkeypatch):
+    cfg = teacher.scaled(apply_overrides(cpu(), ["teacher.scale=0.001"]))
+    plan = teacher.plan(cfg)
+    monkeypatch.setattr("astrostab.teacher.stage.step_seconds", lambda cfg, worlds: 1e-3 * worlds)
+    est = teacher.estimate(cfg, plan)
+    ident = next(p for p in plan if p.name == "identify")
+    assert est["identify"] == pytest.approx(ident.batches * ident.steps * 1e-3 * ident.worlds)
+
+
+@pytest.mark.teacher_stage
+def test_a_smoke_run_gets_a_smoke_stage_that_plans_runs_and_writes_the_student(tmp_path, capsys):
+    run = tmp_path / "r"
+    assert main(["train", "--num-envs", "8", "--iterations", "2", "--run-dir", str(run)]) == 0
+    out = capsys.readouterr().out
+    assert "teacher.scale=0.000833" in out and "teacher stage (table_first" in out and "total        <=" in out
+    assert out.index("total") < out.index("teacher: bin 0"), "the plan comes before the work"
+    assert (run / teacher.STUDENT_FILE).is_file() and (run / teacher.FEEDBACK_FILE).is_file()
+
+
+@pytest.mark.teacher_stage
+def test_stage_ppo_stops_after_ppo_and_stage_teacher_runs_the_stage_alone(tmp_path, capsys):
+    run = tmp_path / "r"
+    assert main(["train", "--num-envs", "8", "--iterations", "1", "--run-dir", str(run), "--stage", "ppo"]) == 0
+    assert not (run / teacher.STUDENT_FILE).exists() and "teacher stage (" not in capsys.readouterr().out
+    assert main(["train", "--resume", str(run), "--stage", "teacher"]) == 0
+    out = capsys.readouterr().out
+    assert not re.search(r"^it +\d+/", out, re.M) and "teacher stage (" in out, "the stage ran, no PPO iteration"
+    assert (run / teacher.STUDENT_FILE).is_file()
+
+
+def test_stage_teacher_needs_a_run_to_resume(capsys):
+    assert main(["train", "--num-envs", "8", "--iterations", "1", "--stage", "teacher"]) == 2
+    assert "--resume RUN_DIR" in capsys.readouterr().err
+
+
+def test_teacher_order_overrides_the_tasks_order_and_a_fixed_target_refuses_table_first():
+    from astrostab import tasks
+    from astrostab.config import ConfigError
+
+    cfg = teacher.scaled(apply_overrides(cpu(), ["teacher.scale=0.001", "teacher.order=feedback_first",
+                                                 "teacher.loop_refine=false"]))
+    assert [p.name for p in teacher.plan(cfg)][:2] == ["identify", "search"]
+    with pytest.raises(ConfigError, match=r"teacher\.loop_refine.*in the loop already"):
+        tasks.check(apply_overrides(cpu(), ["teacher.order=feedback_first"]))
+    with pytest.raises(ConfigError, match=r"teacher\.order.*fixed target"):
+        tasks.check(apply_overrides(cpu("reorient"), ["teacher.order=table_first"]))
