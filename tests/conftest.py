@@ -39,3 +39,14 @@ def _real_run_stage():
 
 
 REAL_RUN_STAGE = _real_run_stage()
+
+
+@pytest.fixture
+def one_thread():
+    """Torch on one thread for the test (renders and small rollouts beside MuJoCo's threads)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

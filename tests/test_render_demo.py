@@ -13,20 +13,13 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
-import torch
 
 from astrostab import render
 from astrostab.cli import main
 from astrostab.robot import CAPSULE_INTERIOR_M, load_model, nominal_qpos, resolve_index
 from astrostab.tasks import cpu
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,7 @@
 """The environment config both tasks share: the paper's MDP (Section 3, Tables 1, 2, 4-7), typed.
 
 Numbers the paper fixes carry their table/equation; numbers it leaves open are ours and are recorded in
-docs/paper-map.md. A task (astrostab.tasks.stabilize, .reorient) adds its target attitude and presets.
+docs/paper-map.md. A task folder (astrostab/tasks/) declares its MDP terms and target and builds its presets on it.
 """
 
 from __future__ import annotations
@@ -227,7 +227,7 @@ class RandomizationCfg:
 
 @dataclass
 class EnvCfg:
-    """The complete environment config of a task (target attitude and presets: the task's folder)."""
+    """The complete environment config of a task (its MDP terms and target: the task's folder)."""
 
     sim: SimCfg = field(default_factory=SimCfg)
     actions: ActionCfg = field(default_factory=ActionCfg)
@@ -240,25 +240,3 @@ class EnvCfg:
     compile_mdp: bool = False
     """Compile the step's MDP maths with TorchInductor (ours; needs a C++ compiler, 15-30 s at start,
     cached on disk). Same maths as eager to float32 rounding, not bitwise; see env/fused.py."""
-
-
-def paper_env() -> EnvCfg:
-    """The paper's environment, as faithful as the paper allows."""
-    return EnvCfg()
-
-
-def cpu_env() -> EnvCfg:
-    """The environment of the 2-core recipe; every difference from `paper_env()` is in docs/paper-map.md.
-
-    A residual map centred on the brace posture behind a low-pass filter, so that action 0 braces;
-    2 ms physics (5 substeps, the policy still at 100 Hz), checked against 1 ms in tests/test_physics.py;
-    a bracing reward; the curriculum from level 9, gated on a success cohort.
-    """
-    cfg = EnvCfg()
-    cfg.sim.timestep_s, cfg.sim.substeps = 0.002, 5
-    a = cfg.actions
-    a.mode, a.residual_scale_rad, a.residual_center, a.target_filter = "residual", 0.5, "brace", 0.95
-    cfg.rewards.limb_wall_contact = 0.5
-    c = cfg.curriculum
-    c.reward_gate, c.min_success_rate, c.start_level = False, 0.5, 9
-    return cfg
