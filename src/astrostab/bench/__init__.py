@@ -777,7 +777,7 @@ def run(
     return results
 
 
-# ---------------------------------------------------------------------- the warp backend (issue 21)
+# ---------------------------------------------------------------------- the warp backend
 def _sync(device: str) -> None:
     if device.startswith("cuda"):
         torch.cuda.synchronize(device)

@@ -182,8 +182,8 @@ class SuccessCohort:
 
     The paper's metric (the last 50 completed episodes) misleads a gate twice: right after a level
     change it still holds episodes of the easier level, and the first episodes to end at a new level
-    are the short ones, i.e. the quick successes (with it, exp15's first try climbed from level 8 to 10
-    in four iterations without a new success). A cohort takes the first episode that every one of the
+    are the short ones, i.e. the quick successes (with it, a gate once climbed from level 8 to 10 in four
+    iterations without a new success). A cohort takes the first episode that every one of the
     N envs starts after it opened and reports successes / N once all N have ended; the next cohort
     opens at once. Each env's episodes are i.i.d. at a fixed level and policy, so the rate is the
     per-episode success probability, whatever the episode lengths.

@@ -9,8 +9,7 @@ import torch
 from rsl_rl.models import MLPModel
 
 from astrostab.envs import AstroEnv
-from astrostab.tasks import make_env
-from astrostab.teacher.rollouts import SUCCESS
+from astrostab.teacher.rollouts import METER, SUCCESS
 from astrostab.teacher.table import TiltTable
 from astrostab.train.config import TeacherCfg, TrainCfg
 
@@ -37,7 +36,7 @@ def distill(cfg: TrainCfg, actor: MLPModel, teacher: TiltTable, seed: int,
     """DAgger: round 0 rolls out the teacher, later rounds the student; the actor's mean is regressed (MSE) on
     the teacher's action over all rounds so far. The observation normaliser stays as PPO left it."""
     tc = cfg.teacher
-    env = make_env(cfg.task, cfg=cfg.env, num_envs=tc.dagger_envs, seed=seed)
+    env = METER.make_env(cfg.task, cfg.env, num_envs=tc.dagger_envs, seed=seed)
     env.curriculum.pin("final")
     env.reset()
     opt = torch.optim.Adam(actor.mlp.parameters(), lr=tc.learning_rate)

@@ -12,8 +12,7 @@ import torch
 from astrostab.envs import AstroEnv
 from astrostab.envs.observations import relative_orientation
 from astrostab.robot import NUM_JOINTS
-from astrostab.tasks import make_env
-from astrostab.teacher.rollouts import draw_pool
+from astrostab.teacher.rollouts import METER, draw_pool
 from astrostab.teacher.table import TiltTable, attitude_error_vector
 from astrostab.train.checkpoint import atomic_write
 from astrostab.train.config import TrainCfg
@@ -60,7 +59,7 @@ def identify_feedback(cfg: TrainCfg, table: TiltTable, path: Path, seed: int,
             raise ValueError(f"teacher feedback {path}: jacobian of shape {tuple(jac.shape)}, need (3, {NUM_JOINTS})")
     else:
         n = tc.feedback_starts
-        env = make_env("stabilize", cfg=cfg.env, num_envs=n * (PROBES + 1), seed=seed)
+        env = METER.make_env("stabilize", cfg.env, num_envs=n * (PROBES + 1), seed=seed)
         env.curriculum.pin("final")
         q, v = draw_pool(env, n)
         gen = torch.Generator().manual_seed(seed)

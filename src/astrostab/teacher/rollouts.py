@@ -10,7 +10,33 @@ import torch
 from astrostab.envs import AstroEnv
 from astrostab.envs.observations import relative_orientation
 from astrostab.envs.terminations import REASONS
+from astrostab.tasks import make_env
 from astrostab.teacher.table import Loop, feedback_action
+
+
+class StepMeter:
+    """World-steps (env steps x worlds) of every env the stage builds, for its per-part throughput log."""
+
+    def __init__(self) -> None:
+        self._envs: list[AstroEnv] = []
+
+    def make_env(self, task: str, cfg, num_envs: int, seed: int) -> AstroEnv:
+        """`tasks.make_env`, counted from now until `reset`."""
+        env = make_env(task, cfg=cfg, num_envs=num_envs, seed=seed)
+        self._envs.append(env)
+        return env
+
+    def world_steps(self) -> int:
+        """World-steps of the counted envs so far (closed ones included)."""
+        return sum(e.common_step_counter * e.num_envs for e in self._envs)
+
+    def reset(self) -> None:
+        self._envs = []
+
+
+METER = StepMeter()
+"""The stage's meter: `stage.run_stage` reads it between parts."""
+
 
 SUCCESS = REASONS.index("success")
 

@@ -13,8 +13,7 @@ import torch
 
 from astrostab.envs import AstroEnv
 from astrostab.robot import MIRROR_PERM, MIRROR_SIGN, NUM_JOINTS
-from astrostab.tasks import make_env
-from astrostab.teacher.rollouts import draw_pool, run_held, wins_of
+from astrostab.teacher.rollouts import METER, draw_pool, run_held, wins_of
 from astrostab.teacher.table import Loop, TiltTable, attitude_bin, bins_per_axis, load_table, mirror_partner, save_table
 from astrostab.train.checkpoint import atomic_write
 from astrostab.train.config import TeacherCfg, TrainCfg
@@ -55,7 +54,7 @@ class _Search(NamedTuple):
 def _search_setup(cfg: TrainCfg, seed: int, max_deg: float, nb: int, bins: list[int]) -> _Search:
     """The search's env, its pool of final-level starts and each bin's split: the same for every pass of a seed."""
     tc = cfg.teacher
-    env = make_env(cfg.task, cfg=cfg.env, num_envs=tc.population * tc.starts_per_candidate, seed=seed)
+    env = METER.make_env(cfg.task, cfg.env, num_envs=tc.population * tc.starts_per_candidate, seed=seed)
     env.curriculum.pin("final")
     pool = draw_pool(env, tc.pool)
     pool_bin = attitude_bin(pool[0][:, 3:7].float(), tc.bin_deg, max_deg, nb)

@@ -22,6 +22,7 @@ from astrostab.robot import NUM_JOINTS
 from astrostab.tasks import get_task, make_env
 from astrostab.teacher.dagger import distill
 from astrostab.teacher.identify import FEEDBACK_FILE, PROBE_STEPS, PROBES, identify_feedback
+from astrostab.teacher.rollouts import METER
 from astrostab.teacher.search import LOOP_FILE, TABLE_FILE, refine_in_loop, search_table
 from astrostab.teacher.table import TiltTable, bins_per_axis, mirror_partner
 from astrostab.train.checkpoint import load_checkpoint, save_checkpoint
@@ -152,6 +153,15 @@ def _hms(s: float) -> str:
     return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
 
 
+def _measured(part: str, log: Callable[[str], None], fn: Callable, *args, **kwargs):
+    """`fn(*args, **kwargs)`, then one log line: its wall time, world-steps and steps per second."""
+    steps0, t0 = METER.world_steps(), time.perf_counter()
+    out = fn(*args, **kwargs)
+    steps, dt = METER.world_steps() - steps0, time.perf_counter() - t0
+    log(f"teacher: {part} took {_hms(dt)}: {steps:,} world-steps, {steps / max(dt, 1e-9):,.0f} steps/s")
+    return out
+
+
 def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], None] = print) -> Path:
     """Search the table (or continue run_dir's), distil it into the payload's actor, write model_student.pt:
     the payload with the student's weights and the teacher's table."""
@@ -165,21 +175,25 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
     log(describe_plan(cfg, parts, estimate(cfg, parts)))
     t0 = time.time()
     seed, tc = cfg.runner.seed, cfg.teacher
+    METER.reset()
     if get_task(cfg.task).teacher_order(cfg) == "feedback_first" and tc.axes:  # the feedback, then postures
         brace = TiltTable(torch.zeros(3, NUM_JOINTS), tc.bin_deg, tc.bin_deg / 2)  # one bin per axis, all zero
-        feedback = identify_feedback(cfg, brace, run_dir / FEEDBACK_FILE, seed + 3, log)
-        table = search_table(cfg, run_dir / TABLE_FILE, seed + 1, log, loop=(feedback, tc.feedback_damping_s))
+        feedback = _measured("identify", log, identify_feedback, cfg, brace, run_dir / FEEDBACK_FILE, seed + 3, log)
+        table = _measured("search", log, search_table, cfg, run_dir / TABLE_FILE, seed + 1, log,
+                          loop=(feedback, tc.feedback_damping_s))
         table.feedback, table.damping, table.by_start = feedback, tc.feedback_damping_s, True
     else:
-        table = search_table(cfg, run_dir / TABLE_FILE, seed + 1, log)
+        table = _measured("search", log, search_table, cfg, run_dir / TABLE_FILE, seed + 1, log)
         if tc.feedback_gain > 0.0:
-            table.feedback = identify_feedback(cfg, table, run_dir / FEEDBACK_FILE, seed + 3, log)
+            table.feedback = _measured("identify", log, identify_feedback, cfg, table, run_dir / FEEDBACK_FILE,
+                                       seed + 3, log)
             table.damping = tc.feedback_damping_s
             if tc.loop_refine:
-                table.offsets = refine_in_loop(cfg, table, run_dir / LOOP_FILE, seed + 1, log)
+                table.offsets = _measured("loop refine", log, refine_in_loop, cfg, table, run_dir / LOOP_FILE,
+                                          seed + 1, log)
     actor = build_actor(cfg)
     actor.load_state_dict({k: v.cpu() for k, v in payload["actor_state_dict"].items()})
-    distill(cfg, actor, table, seed + 2, log)
+    _measured("dagger", log, distill, cfg, actor, table, seed + 2, log)
     out = run_dir / STUDENT_FILE
     student = {"actor_state_dict": actor.state_dict(), "teacher_table": table.offsets, "config": trained}
     if table.feedback is not None:

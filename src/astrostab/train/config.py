@@ -120,8 +120,8 @@ class RunnerCfg:
 
 @dataclass
 class TeacherCfg:
-    """Ours (issue 20): after PPO, a privileged teacher (one brace offset per bin of the start attitude, found by
-    CEM on batched rollouts) distilled into the paper's actor with DAgger. docs/paper-map.md, experiments.md D1."""
+    """Ours: after PPO, a privileged teacher (one brace offset per bin of the start attitude, found by CEM on
+    batched rollouts, plus an attitude feedback) distilled into the paper's actor with DAgger (docs/paper-map.md)."""
 
     enabled: bool = False
     """Run the stage after PPO's last iteration; the student becomes the run's policy (model_student.pt)."""

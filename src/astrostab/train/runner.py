@@ -79,7 +79,7 @@ class Runner(OnPolicyRunner):
     def __init__(self, env: AstroEnv, cfg: TrainCfg, log_dir: str | None, logger: str = "tensorboard",
                  device: str = "cpu"):
         # Subnormal floats in Adam's moments made the PPO update 4x slower late in a run
-        # (11.3 s vs 2.7 s for the same batch, exp04); flushing them to zero costs nothing.
+        # (docs/experiments.md has the measurement); flushing them to zero costs nothing.
         torch.set_flush_denormal(True)
         self.train_cfg = cfg
         train_cfg = rsl_rl_dict(cfg)
