@@ -23,9 +23,9 @@ import numpy as np
 import torch
 
 from astrostab.bench import ReplayPhysics
-from astrostab.envs.config import paper_env as paper
 from astrostab.robot import SCENE_XML
 from astrostab.tasks import make_env
+from astrostab.tasks.recipes import paper_env as paper
 
 ASSETS = SCENE_XML.parent
 

@@ -168,7 +168,10 @@ def test_table3_puts_the_papers_figure_beside_ours():
     assert lines[1].split() == ["42", "70.0%", "62.0%"] and lines[2].split() == ["5", "50.0%", "-"]
 
 
-def test_train_without_a_run_dir_names_it_after_task_preset_and_seed(tmp_path, monkeypatch):
+def test_train_without_a_run_dir_names_it_after_task_preset_seed_and_a_smaller_size(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["train", "--iterations", "1", *TINY]) == 0
-    assert (tmp_path / "runs" / "stabilize_cpu_42" / "model_latest.pt").is_file()
+    assert (tmp_path / "runs" / "stabilize_cpu_42_4x1" / "model_latest.pt").is_file(), "a smoke run's own folder"
+    capsys.readouterr()
+    assert main(["train", "--iterations", "1", *TINY, "--run-dir", "runs/stabilize_cpu_42_4x1"]) == 2
+    assert "already holds a run" in capsys.readouterr().err, "a fresh run never writes into another's folder"

@@ -10,9 +10,9 @@ import pytest
 import torch
 
 import astrostab
-from astrostab.envs.config import paper_env as paper
 from astrostab.envs.observations import ACTOR_FRAME_DIM, CRITIC_FRAME_DIM, actor_frame
 from astrostab.envs.terminations import REASONS
+from astrostab.tasks.recipes import paper_env as paper
 
 
 def _random_actions(n, gen, std=0.3):

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 import re
 import shlex
+import subprocess
 import sys
 from pathlib import Path
 
@@ -55,10 +57,12 @@ def test_the_deploy_line_parses_with_the_example_and_shipped_paths_exist():
         assert (ROOT / path).is_file(), path
 
 
-def test_the_python_snippet_runs():
-    namespace: dict = {}
-    for block in blocks("python"):
-        exec(compile(block, "README.md", "exec"), namespace)  # the README's own code
-    assert namespace["rew"].shape == (64,) and namespace["frames"][0].shape == (480, 640, 3)
-    namespace["env"].close()
-    namespace["vec"].close()
+def test_the_python_snippet_runs_as_pasted_into_a_fresh_interpreter(tmp_path):
+    """In a subprocess without the test session's MUJOCO_GL, as a user pastes it (headless here)."""
+    code = "\n".join(blocks("python")) + (
+        "\nassert rew.shape == (64,) and frames[0].shape == (480, 640, 3)\nenv.close(); vec.close()\nprint('ok')\n")
+    script = tmp_path / "snippet.py"
+    script.write_text(code)
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-2000:]

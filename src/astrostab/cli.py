@@ -229,11 +229,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
             overrides.append(f"{key}={getattr(args, flag)}")
     if not args.resume:
         overrides += _teacher_scale(cfg, args, overrides)
+    budget = (cfg.runner.num_envs, cfg.runner.max_iterations)  # the preset's (or saved config's) own
     cfg = apply_overrides(cfg, overrides)
     tasks_check(cfg)
     if not args.resume:
         preset = args.preset or ("config" if args.config else get_task(cfg.task).default_preset)
-        run_dir = Path(args.run_dir or f"runs/{cfg.task}_{preset}_{cfg.runner.seed}")
+        size = (cfg.runner.num_envs, cfg.runner.max_iterations)
+        suffix = "" if size == budget else f"_{size[0]}x{size[1]}"  # a smoke run gets a folder of its own
+        run_dir = Path(args.run_dir or f"runs/{cfg.task}_{preset}_{cfg.runner.seed}{suffix}")
     if args.video_every < 0:
         raise ValueError(f"--video-every must be >= 0, got {args.video_every}")
     from astrostab.eval.video import record_training_video
@@ -742,6 +745,10 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, CheckpointError, FileNotFoundError, ValueError, OSError) as e:
         print(f"astrostab {command}: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        hint = " (checkpoints are written atomically: `astrostab train --resume RUN_DIR` continues)"
+        print(f"astrostab {command}: interrupted" + (hint if command == "train" else ""), file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

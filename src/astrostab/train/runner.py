@@ -24,6 +24,7 @@ from astrostab.tasks import make_env
 from astrostab.train.checkpoint import (
     LATEST,
     CheckpointError,
+    checkpoints_in,
     latest_checkpoint,
     load_checkpoint,
     remove_stale_temps,
@@ -286,6 +287,9 @@ def train(
         err = OSError(f"run directory {run_dir} is not writable ({e.strerror or e})")
         err.errno = e.errno
         raise err from None
+    if not resume and (checkpoints_in(run_dir) or (run_dir / LATEST).is_file()):  # never mix two runs' files
+        raise ValueError(f"run directory {run_dir} already holds a run (model_*.pt): continue it with --resume "
+                         f"{run_dir}, or pass another --run-dir")
     remove_stale_temps(run_dir)  # temp files of saves a killed process never finished
     if cfg.runner.torch_threads:
         torch.set_num_threads(cfg.runner.torch_threads)
@@ -319,6 +323,13 @@ def train(
         print(f"torchrun: {world} processes x {cfg.runner.num_envs} envs on cuda:0..{world - 1}", flush=True)
     set_action_std(runner, runner.current_learning_iteration)
     remaining = cfg.runner.max_iterations - runner.current_learning_iteration
+    if rank == 0:
+        r = cfg.runner
+        ppo = f"PPO: {max(remaining, 0)} iterations of {r.num_envs} envs x {r.num_steps_per_env} steps" \
+            if stage != "teacher" else "no PPO (--stage teacher)"
+        after = ", then the teacher stage (it prints its plan and time when it starts)" \
+            if cfg.teacher.enabled and stage != "ppo" else ""
+        print(f"{run_dir}: {ppo}{after}", flush=True)
     if remaining > 0 and stage != "teacher":
         runner.learn(remaining)
     if cfg.teacher.enabled and rank == 0 and stage != "ppo":
