@@ -51,24 +51,19 @@ def test_the_estimate_is_each_parts_env_steps_times_a_measured_step_time(monkeyp
 
 
 @pytest.mark.teacher_stage
-def test_a_smoke_run_gets_a_smoke_stage_that_plans_runs_and_writes_the_student(tmp_path, capsys):
+def test_a_smoke_run_gets_a_smoke_stage_and_stage_ppo_then_stage_teacher_split_the_run(tmp_path, capsys):
     run = tmp_path / "r"
-    assert main(["train", "--num-envs", "8", "--iterations", "2", "--run-dir", str(run)]) == 0
+    assert main(["train", "--num-envs", "8", "--iterations", "2", "--run-dir", str(run), "--stage", "ppo"]) == 0
     out = capsys.readouterr().out
-    assert "teacher.scale=0.000833" in out and "teacher stage (table_first" in out and "total        <=" in out
-    assert out.index("total") < out.index("teacher: bin 0"), "the plan comes before the work"
-    assert (run / teacher.STUDENT_FILE).is_file() and (run / teacher.FEEDBACK_FILE).is_file()
-
-
-@pytest.mark.teacher_stage
-def test_stage_ppo_stops_after_ppo_and_stage_teacher_runs_the_stage_alone(tmp_path, capsys):
-    run = tmp_path / "r"
-    assert main(["train", "--num-envs", "8", "--iterations", "1", "--run-dir", str(run), "--stage", "ppo"]) == 0
-    assert not (run / teacher.STUDENT_FILE).exists() and "teacher stage (" not in capsys.readouterr().out
+    assert "teacher.scale=0.000833" in out and "teacher stage (" not in out, "PPO alone: no stage yet"
+    assert not (run / teacher.STUDENT_FILE).exists()
     assert main(["train", "--resume", str(run), "--stage", "teacher"]) == 0
     out = capsys.readouterr().out
-    assert not re.search(r"^it +\d+/", out, re.M) and "teacher stage (" in out, "the stage ran, no PPO iteration"
-    assert (run / teacher.STUDENT_FILE).is_file()
+    assert not re.search(r"^it +\d+/", out, re.M), "no PPO iteration ran"
+    assert "teacher stage (table_first, at 0.000833" in out and "total        <=" in out
+    assert out.index("total") < out.index("teacher: bin 0"), "the plan comes before the work"
+    assert re.search(r"teacher: search took [\d:]+: [\d,]+ world-steps", out), "each part reports its throughput"
+    assert (run / teacher.STUDENT_FILE).is_file() and (run / teacher.FEEDBACK_FILE).is_file()
 
 
 def test_stage_teacher_needs_a_run_to_resume(capsys):

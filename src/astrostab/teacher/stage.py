@@ -116,16 +116,22 @@ def plan(cfg: TrainCfg) -> list[Part]:
     return parts
 
 
+CALIBRATION_WORLDS = 256
+"""Largest env the estimate times: beyond it a step's cost grows in proportion to the worlds (2 cores busy)."""
+
+
 def step_seconds(cfg: TrainCfg, worlds: int, steps: int = 10) -> float:
-    """Measured wall time of one env step of `worlds` worlds of the stage's env (after one warm-up step)."""
-    env = make_env(cfg.task, cfg=cfg.env, num_envs=worlds, seed=0)
+    """Wall time of one env step of `worlds` worlds of the stage's env, measured on at most CALIBRATION_WORLDS
+    worlds (after one warm-up step) and scaled in proportion beyond that."""
+    n = min(worlds, CALIBRATION_WORLDS)
+    env = make_env(cfg.task, cfg=cfg.env, num_envs=n, seed=0)
     try:
-        zero = torch.zeros(worlds, env.num_actions)
+        zero = torch.zeros(n, env.num_actions)
         env.step(zero)
         t0 = time.perf_counter()
         for _ in range(steps):
             env.step(zero)
-        return (time.perf_counter() - t0) / steps
+        return (time.perf_counter() - t0) / steps * worlds / n
     finally:
         env.close()
 
