@@ -329,7 +329,10 @@ def train(
             if stage != "teacher" else "no PPO (--stage teacher)"
         after = ", then the teacher stage (it prints its plan and time when it starts)" \
             if cfg.teacher.enabled and stage != "ppo" else ""
-        print(f"{run_dir}: {ppo}{after}", flush=True)
+        start = cfg.env.curriculum.start_level
+        level = f"; the curriculum starts at level {start} (env.curriculum.start_level)" if start > 1 and \
+            runner.current_learning_iteration == 0 and stage != "teacher" else ""
+        print(f"{run_dir}: {ppo}{after}{level}", flush=True)
     if remaining > 0 and stage != "teacher":
         runner.learn(remaining)
     if cfg.teacher.enabled and rank == 0 and stage != "ppo":
