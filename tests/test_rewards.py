@@ -375,3 +375,11 @@ def test_limb_wall_contact_counts_limbs_on_the_walls():
     s.limb_wall[2] = 1.0
     torch.testing.assert_close(rew.limb_wall_contact(s), torch.tensor([0.0, 1.0, 4.0]))
     assert "limb_wall_contact" in rew.ALL_TERMS and "limb_wall_contact" not in rew.TERMS
+
+
+def test_the_declared_paper_mdp_lists_the_kernel_modules_terms_in_its_order():
+    """Episode-sum rows (checkpoints, pins) follow the declaration: it must stay Table 2's order, then ours."""
+    from astrostab.tasks.stabilize.mdp import MDP
+
+    assert tuple(t.name for t in MDP.rewards) == rew.ALL_TERMS
+    assert all(t.func is getattr(rew, t.name) for t in MDP.rewards)
