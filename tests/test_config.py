@@ -58,6 +58,13 @@ def test_removed_keys_load_at_their_default_and_fail_otherwise():
     with pytest.raises(ConfigError, match=r"config key 'ppo\.autocast' = 'bf16' was removed"):
         load_train_cfg(old)
     assert "policy.actor_anchor_decay" in REMOVED_KEYS
+    old["ppo"]["autocast"] = "off"
+    for order in ("task", "feedback_first"):  # the stage's order, now always the feedback first
+        old["teacher"].update(order=order, loop_refine=False)
+        assert load_train_cfg(old).teacher.enabled is False
+    old["teacher"]["order"] = "table_first"
+    with pytest.raises(ConfigError, match=r"config key 'teacher\.order' = 'table_first' was removed"):
+        load_train_cfg(old)
 
 
 def test_presets_are_fresh_copies():
@@ -365,8 +372,8 @@ def test_cpu_recipe_is_the_paper_plus_the_documented_differences():
     ]
     for task in ("stabilize", "reorient"):
         table = ["teacher.enabled=true", "teacher.mirror=true", "teacher.refine_below=0.85", "teacher.axes=0,1",
-                 "teacher.feedback_gain=1.5", "teacher.feedback_damping_s=0.3",
-                 "teacher.loop_refine=true"]  # the table reads the target; its weak bins are refined in the loop
+                 "teacher.feedback_gain=1.5", "teacher.feedback_damping_s=0.3", "teacher.bin_deg=10",
+                 "teacher.rounds=5", "teacher.refine_rounds=4"]  # a coarser, shorter search than reorient's
         start = ["teacher.enabled=true", "teacher.mirror=true", "teacher.refine_below=0.85", "teacher.axes=0,1",
                  "teacher.feedback_gain=6", "teacher.feedback_damping_s=0.3",
                  "teacher.feedback_starts=1024"]  # a fixed target: the feedback, then a table of the start's bins

@@ -22,11 +22,12 @@ def test_scale_one_is_the_recipe_and_a_small_scale_shrinks_every_size_but_keeps_
     max_deg = max(cfg.env.curriculum.euler_range_max_deg)
     assert tiny.bin_deg * 2 == pytest.approx(2 * max_deg), "two bins per axis, mirror images of each other"
     half = teacher.scaled(apply_overrides(cpu(), ["teacher.scale=0.5"])).teacher
-    assert half.population == 8 and half.rounds == 4 and half.bin_deg == pytest.approx(2 * max_deg / 5)
+    assert half.population == 8 and half.rounds == round(full.rounds / 2) and half.dagger_rounds == 4
+    assert half.bin_deg == pytest.approx(2 * max_deg / round(2 * max_deg / full.bin_deg / 2))
 
 
 @pytest.mark.parametrize(("task", "parts"), [
-    ("stabilize", ["search", "refine", "mirror", "identify", "loop refine", "dagger"]),
+    ("stabilize", ["identify", "search", "refine", "mirror", "dagger"]),
     ("reorient", ["identify", "search", "refine", "mirror", "dagger"]),
 ])
 def test_the_plan_lists_the_parts_the_task_runs_in_order_with_an_estimate(task, parts):
@@ -38,7 +39,9 @@ def test_the_plan_lists_the_parts_the_task_runs_in_order_with_an_estimate(task, 
     assert (search.batches, search.worlds, search.steps) == (4 * 2, 2, 600)
     seconds = {p.name: 1.0 for p in plan}
     text = teacher.describe_plan(cfg, plan, seconds)
-    assert f"total        <= 0:{len(parts):02d}" in text and "teacher.scale" in text
+    assert f"total        ~0:{len(parts):02d} expected" in text and "teacher.scale" in text
+    refine = next(p for p in plan if p.name == "refine")
+    assert f"<= 0:{round(1 / refine.share):02d} if every bin is weak" in text
 
 
 def test_the_estimate_is_each_parts_env_steps_times_a_measured_step_time(monkeypatch):
@@ -48,6 +51,8 @@ def test_the_estimate_is_each_parts_env_steps_times_a_measured_step_time(monkeyp
     est = teacher.estimate(cfg, plan)
     ident = next(p for p in plan if p.name == "identify")
     assert est["identify"] == pytest.approx(ident.batches * ident.steps * 1e-3 * ident.worlds)
+    refine = next(p for p in plan if p.name == "refine")
+    assert est["refine"] == pytest.approx(refine.batches * refine.share * refine.steps * 1e-3 * refine.worlds)
 
 
 @pytest.mark.teacher_stage
@@ -55,12 +60,12 @@ def test_a_smoke_run_gets_a_smoke_stage_and_stage_ppo_then_stage_teacher_split_t
     run = tmp_path / "r"
     assert main(["train", "--num-envs", "8", "--iterations", "2", "--run-dir", str(run), "--stage", "ppo"]) == 0
     out = capsys.readouterr().out
-    assert "teacher.scale=0.000833" in out and "teacher stage (" not in out, "PPO alone: no stage yet"
+    assert "teacher.scale=0.000833" in out and not re.search("^teacher stage", out, re.M), "PPO alone: no stage yet"
     assert not (run / teacher.STUDENT_FILE).exists()
     assert main(["train", "--resume", str(run), "--stage", "teacher"]) == 0
     out = capsys.readouterr().out
     assert not re.search(r"^it +\d+/", out, re.M), "no PPO iteration ran"
-    assert "teacher stage (table_first, at 0.000833" in out and "total        <=" in out
+    assert "teacher stage at 0.000833" in out and "total        ~" in out
     assert out.index("total") < out.index("teacher: bin 0"), "the plan comes before the work"
     assert re.search(r"teacher: search took [\d:]+: [\d,]+ world-steps", out), "each part reports its throughput"
     assert (run / teacher.STUDENT_FILE).is_file() and (run / teacher.FEEDBACK_FILE).is_file()
@@ -71,14 +76,32 @@ def test_stage_teacher_needs_a_run_to_resume(capsys):
     assert "--resume RUN_DIR" in capsys.readouterr().err
 
 
-def test_teacher_order_overrides_the_tasks_order_and_a_fixed_target_refuses_table_first():
-    from astrostab import tasks
-    from astrostab.config import ConfigError
+@pytest.mark.teacher_stage
+def test_a_run_killed_inside_the_stage_resumes_to_the_student_of_an_uninterrupted_run(tmp_path, monkeypatch, capsys):
+    import shutil
 
-    cfg = teacher.scaled(apply_overrides(cpu(), ["teacher.scale=0.001", "teacher.order=feedback_first",
-                                                 "teacher.loop_refine=false"]))
-    assert [p.name for p in teacher.plan(cfg)][:2] == ["identify", "search"]
-    with pytest.raises(ConfigError, match=r"teacher\.loop_refine.*in the loop already"):
-        tasks.check(apply_overrides(cpu(), ["teacher.order=feedback_first"]))
-    with pytest.raises(ConfigError, match=r"teacher\.order.*fixed target"):
-        tasks.check(apply_overrides(cpu("reorient"), ["teacher.order=table_first"]))
+    import torch
+
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    assert main(["train", "--num-envs", "8", "--iterations", "2", "--run-dir", str(whole), "--stage", "ppo"]) == 0
+    shutil.copytree(whole, killed)
+    assert main(["train", "--resume", str(whole)]) == 0
+    real_save = teacher.search.save_table
+
+    def kill_after_first_bin(*args, **kwargs):
+        real_save(*args, **kwargs)
+        raise KeyboardInterrupt  # Ctrl-C as bin 0's result is on disk
+
+    monkeypatch.setattr("astrostab.teacher.search.save_table", kill_after_first_bin)
+    capsys.readouterr()
+    assert main(["train", "--resume", str(killed)]) == 130
+    assert "--resume" in capsys.readouterr().err
+    assert teacher.load_table(killed / teacher.TABLE_FILE).done == [0]
+    assert not (killed / teacher.STUDENT_FILE).exists()
+    monkeypatch.setattr("astrostab.teacher.search.save_table", real_save)
+    assert main(["train", "--resume", str(killed)]) == 0
+    out = capsys.readouterr().out
+    assert "teacher: bin 0 (" not in out and "teacher: bin 1 (" in out, "the stage goes on from its saved bins"
+    a, b = (torch.load(r / teacher.STUDENT_FILE, weights_only=True) for r in (whole, killed))
+    assert torch.equal(a["teacher_table"], b["teacher_table"])
+    assert all(torch.equal(a["actor_state_dict"][k], b["actor_state_dict"][k]) for k in a["actor_state_dict"])

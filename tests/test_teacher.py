@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 import torch
 
@@ -20,7 +19,7 @@ TINY_STAGE = ["--set", "teacher.pool=32", "--set", "teacher.population=2", "--se
               "--set", "teacher.bin_deg=25", "--set", "teacher.validation_starts=2", "--set", "teacher.dagger_rounds=1",
               "--set", "teacher.dagger_envs=2", "--set", "teacher.dagger_steps=8", "--set", "teacher.refine_rounds=1",
               "--set", "teacher.refine_starts=2", "--set", "teacher.refine_below=0", "--set", "teacher.mirror=false",
-              "--set", "teacher.feedback_gain=0", "--set", "teacher.loop_refine=false"]  # the preset's: minutes
+              "--set", "teacher.feedback_gain=0"]  # the preset's: minutes
 
 
 def _quat(axis: int, deg: float) -> torch.Tensor:
@@ -112,13 +111,6 @@ def test_teacher_config_rejects_an_elite_larger_than_the_population():
         apply_overrides(cpu(), ["teacher.elite=20", "teacher.population=4"])
 
 
-def test_the_loop_refinement_needs_an_open_loop_table_and_the_feedback():
-    with pytest.raises(ConfigError, match=r"teacher\.loop_refine.*feedback_gain is 0"):
-        tasks.check(apply_overrides(cpu(), ["teacher.feedback_gain=0"]))
-    with pytest.raises(ConfigError, match=r"teacher\.loop_refine.*in the loop already"):
-        tasks.check(apply_overrides(cpu("reorient"), ["teacher.loop_refine=true"]))
-
-
 @pytest.mark.teacher_stage
 def test_distill_command_writes_a_table_and_a_student_the_cli_picks(tmp_path, capsys):
     run = tmp_path / "d"
@@ -184,6 +176,23 @@ def _synthetic_search(monkeypatch, tmp_path, stop_after: int | None = None, mirr
             raise KeyboardInterrupt  # a kill between two bins
 
     return cfg, path, log, seen
+
+
+_plain_wins = teacher.wins_of
+
+
+def _wins_unless_bin_1_searched(wins):
+    """Make bin 1's validation refuse its own CEM result (the brace is kept), as a bad search would."""
+    calls = []
+
+    def patched(env, q, v, actions, loop=None):
+        won = wins(env, q, v, actions, loop)
+        calls.append(1)
+        if len(calls) == 2:  # bin 1's validation: its offset loses
+            won[: len(won) // 2] = False
+        return won
+
+    return patched
 
 
 def test_search_table_finds_each_bins_offset_keeps_the_brace_where_it_is_as_good_and_resumes_exactly(
@@ -257,60 +266,6 @@ def test_refinement_searches_a_weak_bin_again_from_its_offset_and_resumes_exactl
     # bin 1's search result is in the file: no more refusals
     monkeypatch.setattr("astrostab.teacher.search.wins_of", _plain_wins)
     assert torch.equal(teacher.search_table(cfg, path2, seed=3, log=lambda m: None).offsets, table)
-
-
-def test_the_loop_refinement_searches_a_weak_bin_again_with_the_feedback_and_resumes_exactly(monkeypatch, tmp_path):
-    """An open-loop table whose bin 0 holds the brace, far from the offset that wins there with the feedback on:
-    the refinement, every rollout closed loop, finds it; bin 1 (the brace wins) is left alone; a kill resumes."""
-    cfg, _, _, _ = _synthetic_search(monkeypatch, tmp_path)
-    cfg = apply_overrides(cfg, ["teacher.refine_below=0.9", "teacher.refine_rounds=40", "teacher.refine_starts=1"])
-    fb = torch.zeros(26, 3)
-    target = torch.zeros(6, 26)
-    target[0] = 0.3
-
-    def hold(env, q, v, actions, loop=None):
-        assert loop is not None and loop[0] is fb and loop[1] == 0.3, "every rollout runs with the feedback"
-        b = teacher.attitude_bin(q[:, 3:7].float(), 25.0, 25.0, 2)
-        fit = -((actions - target[b]) ** 2).sum(1)
-        return fit > -0.5, fit
-
-    monkeypatch.setattr("astrostab.teacher.rollouts.hold", hold)
-    table = teacher.TiltTable(torch.zeros(6, 26), 25.0, 25.0, feedback=fb, damping=0.3)
-    seen = []
-    path = tmp_path / teacher.LOOP_FILE
-    out = teacher.refine_in_loop(cfg, table, path, seed=3, log=seen.append)
-    assert len(seen) == 1 and "bin 0 refined in the loop; held-out starts: refined 4/4, table 0/4 (kept)" in seen[0]
-    assert float((out[0] - 0.3).abs().max()) < 0.15, out[0]
-    assert torch.equal(out[1:], torch.zeros(5, 26)) and torch.equal(table.offsets, torch.zeros(6, 26))
-    seen.clear()
-    assert torch.equal(teacher.refine_in_loop(cfg, table, path, seed=3, log=seen.append), out) and not seen
-
-    killed = tmp_path / "killed"
-    killed.mkdir()
-
-    def stop(msg):
-        raise KeyboardInterrupt  # killed as bin 0's result is logged, before it is saved
-
-    with pytest.raises(KeyboardInterrupt):
-        teacher.refine_in_loop(cfg, table, killed / teacher.LOOP_FILE, seed=3, log=stop)
-    assert torch.equal(teacher.refine_in_loop(cfg, table, killed / teacher.LOOP_FILE, seed=3, log=lambda m: None), out)
-
-
-_plain_wins = teacher.wins_of
-
-
-def _wins_unless_bin_1_searched(wins):
-    """Make bin 1's validation refuse its own CEM result (the brace is kept), as a bad search would."""
-    calls = []
-
-    def patched(env, q, v, actions, loop=None):
-        won = wins(env, q, v, actions, loop)
-        calls.append(1)
-        if len(calls) == 2:  # bin 1's validation: its offset loses
-            won[: len(won) // 2] = False
-        return won
-
-    return patched
 
 
 def test_mirror_negates_exactly_the_joints_whose_axis_a_reflection_y_to_minus_y_reverses():
@@ -402,8 +357,8 @@ def test_a_closed_loop_search_rolls_out_its_offsets_with_the_feedback_of_the_sta
 
 
 @pytest.mark.teacher_stage
-def test_a_fixed_target_stage_identifies_the_feedback_first_and_searches_start_postures_under_it(
-        tmp_path, monkeypatch):
+@pytest.mark.parametrize("task", ["stabilize", "reorient"])
+def test_the_stage_identifies_the_feedback_first_and_searches_start_postures_under_it(task, tmp_path, monkeypatch):
     gain, order, taught = torch.full((26, 3), 0.01), [], []
 
     def identified(cfg, table, path, seed, log=print):
@@ -423,8 +378,8 @@ def test_a_fixed_target_stage_identifies_the_feedback_first_and_searches_start_p
     real_distill = teacher.distill
     monkeypatch.setattr("astrostab.teacher.stage.distill", lambda cfg, actor, table, seed, log=print: (
         taught.append(table), real_distill(cfg, actor, table, seed, log))[1])
-    run = tmp_path / "reo"
-    assert main(["distill", "--task", "reorient", "--run-dir", str(run), *TINY_STAGE, "--set", "teacher.enabled=true",
+    run = tmp_path / task
+    assert main(["distill", "--task", task, "--run-dir", str(run), *TINY_STAGE, "--set", "teacher.enabled=true",
                  "--set", "teacher.feedback_gain=2", "--set", "teacher.feedback_damping_s=0.4"]) == 0
     assert order == ["identify", "search"]
     assert taught[0].by_start and taught[0].feedback is gain, "DAgger labels: the start's posture plus the feedback"
@@ -532,11 +487,3 @@ def test_the_stage_teaches_with_the_identified_feedback_and_the_student_keeps_it
     assert taught[0][0] is gain and taught[0][1] == 0.4, "DAgger's labels come from the table with its feedback"
     _, _, payload = load_policy(run / teacher.STUDENT_FILE)
     assert torch.equal(payload["teacher_feedback"], gain)
-    loop = tmp_path / "loop"  # the same stage with the loop refinement: the student's table is the refined one
-    assert main(["distill", "--run-dir", str(loop), *TINY_STAGE, "--set", "teacher.feedback_gain=2",
-                 "--set", "teacher.loop_refine=true", "--set", "teacher.refine_below=1"]) == 0
-    with np.load(loop / teacher.LOOP_FILE) as saved:
-        assert sorted(saved["done"].tolist()) == [0, 1], "both searched bins were looked at"
-        refined = torch.from_numpy(saved["offsets"]).float()
-    _, _, payload = load_policy(loop / teacher.STUDENT_FILE)
-    assert torch.equal(payload["teacher_table"], refined) and taught[-1][0] is gain

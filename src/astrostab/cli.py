@@ -363,6 +363,55 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    """The perturbation suite: named model errors at the final level, the policy beside the do-nothing policy."""
+    from astrostab.eval import robustness as rb
+    from astrostab.eval.protocol import write_json
+    from astrostab.train.policy import load_policy
+
+    _at_least(args.episodes, "--episodes")
+    known = {c.name: c for c in (*rb.SUITE, *rb.sweep_conditions())}
+    names = args.conditions or [c.name for c in rb.SUITE]
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ValueError(f"--conditions: unknown {unknown}; known: {sorted(known)}")
+    conditions = [known[n] for n in names]
+    if args.sweep:
+        conditions += [c for c in rb.sweep_conditions() if c.name not in names]
+    checkpoint = _checkpoint(args.checkpoint)
+    if args.json:
+        _writable_file(args.json, "--json")
+    if args.sweep:
+        _writable_file(args.sweep, "--sweep")
+    if args.record:
+        _writable_dir(args.record, "--record")
+    actor, cfg, _ = load_policy(checkpoint)
+    dt = cfg.env.sim.timestep_s * cfg.env.sim.substeps
+    for c in conditions:  # every condition's config is checked before the first episode runs
+        rb.condition_cfg(cfg, c, dt)
+    runs = len(conditions) * 2 * len(args.seeds)
+    bound = rb.estimate_s(cfg, args.episodes) * runs
+    print(f"robustness ({cfg.task}, final level): {len(conditions)} conditions x 2 policies (trained, do-nothing) x "
+          f"{len(args.seeds)} seeds x {args.episodes} episodes = {runs * args.episodes} episodes in {runs} batched "
+          f"runs, <= {_hms(bound)}", flush=True)
+    _replacing(args.json, args.sweep)
+    result = rb.run_suite(cfg, actor, conditions, tuple(args.seeds), args.episodes,
+                          Path(args.record) if args.record else None, log=lambda m: print(m, flush=True))
+    result["checkpoint"] = str(checkpoint)
+    print(rb.table(result))
+    if args.json:
+        write_json(result, args.json)
+        print(f"wrote {args.json}")
+    if args.sweep:
+        print(f"wrote {rb.sweep_plot(result, Path(args.sweep))}")
+    return 0
+
+
+def _hms(s: float) -> str:
+    s = round(s)
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
+
+
 def _cmd_plot(args: argparse.Namespace) -> int:
     """Figure 2 from a run's metrics, Figure 3 from one recorded forward run, and a robustness map."""
     if not (args.run or args.episode or args.checkpoint):
@@ -640,6 +689,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--record", metavar="DIR", default=None,
                    help="write one .npz per episode (default: nothing recorded)")
     p.set_defaults(fn=_cmd_eval)
+    p = sub.add_parser("robustness", help="the perturbation suite: model errors, the policy beside do-nothing")
+    p.add_argument("--checkpoint", required=True, metavar="PATH", help="checkpoint file or run directory")
+    p.add_argument("--seeds", type=int, nargs="+", default=[1, 2], help="one batched env per seed and condition")
+    p.add_argument("--episodes", type=int, default=50, help="episodes (worlds) per seed and condition")
+    p.add_argument("--conditions", nargs="+", default=None, metavar="NAME",
+                   help="conditions to run, by name (default: the whole suite; see docs/robustness.md)")
+    p.add_argument("--sweep", metavar="PNG", default=None,
+                   help="also run the friction and push sweeps and draw success against them (default: no sweep)")
+    p.add_argument("--json", metavar="OUT", default=None, help="write the results as JSON (default: printed only)")
+    p.add_argument("--record", metavar="DIR", default=None,
+                   help="write one .npz per episode, as eval --record (default: nothing recorded)")
+    p.set_defaults(fn=_cmd_robustness)
     p = sub.add_parser("plot", help="Figure 2, Figure 3 and the robustness map")
     p.add_argument("--run", metavar="DIR", default=None,
                    help="training run directory (Figure 2) (default: no Figure 2)")

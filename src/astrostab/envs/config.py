@@ -217,12 +217,59 @@ class RandomizationCfg:
     """Table 4: base angular velocity at reset, +- this per axis."""
     max_resample: int = bounded(10, 0, 100)
     """Starts that touch the capsule are resampled this often, then fall back to the nominal pose."""
+    tilt_axis: Literal["euler", "random"] = "euler"
+    """The start tilt's axis: one Euler axis drawn per reset (Section 3.5), or (ours, a robustness condition) a
+    uniformly random direction, by the same angle."""
 
     def check(self, prefix: str) -> None:
         for key in ("base_pos_x_m", "base_pos_yz_m"):
             lo, hi = getattr(self, key)
             if lo > hi:
                 raise ConfigError(f"config key '{prefix}.{key}' must be [low, high] with low <= high")
+
+
+@dataclass
+class DomainCfg:
+    """Ours (the paper randomizes only the start state, Table 4): model error drawn per world at every reset,
+    always from the model's defaults (never from an earlier draw). A range of (1, 1), or 0, is off: the run is
+    then bit for bit the run without it. Mass, centre of mass, friction and the PD terms need the `rollout`
+    backend; delay, noise and pushes run on both."""
+
+    mass_scale: tuple[float, float] = bounded((1.0, 1.0), 0.1, 10.0)
+    """Every body's mass and inertia times one U[lo, hi] draw per world."""
+    com_offset_m: float = bounded(0.0, 0.0, 0.2)
+    """The torso's centre of mass moved by U[-x, x] along each of its axes (m)."""
+    friction_scale: tuple[float, float] = bounded((1.0, 1.0), 0.0, 10.0)
+    """Every geom's sliding friction times one draw per world (the brace holds by friction)."""
+    kp_scale: tuple[float, float] = bounded((1.0, 1.0), 0.1, 10.0)
+    """Every joint's PD stiffness kp times one draw per world."""
+    kd_scale: tuple[float, float] = bounded((1.0, 1.0), 0.0, 10.0)
+    """Every joint's PD damping kd times one draw per world."""
+    torque_limit_scale: tuple[float, float] = bounded((1.0, 1.0), 0.05, 10.0)
+    """Every actuator's torque limit times one draw per world."""
+    action_delay_steps: tuple[int, int] = bounded((0, 0), 0, 10)
+    """Policy steps (10 ms at 100 Hz) by which the joint targets lag the policy's action, U{lo, ..., hi} per world."""
+    noise_joint_pos_rad: float = bounded(0.0, 0.0, 1.0)
+    """U[-x, x] noise on the actor's joint positions (the critic reads clean values)."""
+    noise_joint_vel_radps: float = bounded(0.0, 0.0, 10.0)
+    """U[-x, x] noise on the actor's joint velocities."""
+    noise_ang_vel_radps: float = bounded(0.0, 0.0, 1.0)
+    """U[-x, x] noise on the actor's base angular velocity (a gyro's)."""
+    noise_euler_rad: float = bounded(0.0, 0.0, 1.0)
+    """U[-x, x] noise on the actor's base Euler angles."""
+    noise_q_diff: float = bounded(0.0, 0.0, 1.0)
+    """U[-x, x] noise on each component of the actor's relative orientation q_diff."""
+    push_mps: tuple[float, float] = bounded((0.0, 0.0), 0.0, 5.0)
+    """A velocity kick to the base once per episode, of size U[lo, hi] m/s in a random direction."""
+    push_window_s: tuple[float, float] = bounded((0.0, 2.0), 0.0, 60.0)
+    """When the kick comes: U[lo, hi] seconds into the episode."""
+
+    def check(self, prefix: str) -> None:
+        for key in ("mass_scale", "friction_scale", "kp_scale", "kd_scale", "torque_limit_scale",
+                    "action_delay_steps", "push_mps", "push_window_s"):
+            lo, hi = getattr(self, key)
+            if lo > hi:
+                raise ConfigError(f"config key '{prefix}.{key}' must be [low, high] with low <= high, got {[lo, hi]}")
 
 
 @dataclass
@@ -237,6 +284,7 @@ class EnvCfg:
     terminations: TerminationCfg = field(default_factory=TerminationCfg)
     curriculum: CurriculumCfg = field(default_factory=CurriculumCfg)
     randomization: RandomizationCfg = field(default_factory=RandomizationCfg)
+    domain: DomainCfg = field(default_factory=DomainCfg)
     compile_mdp: bool = False
     """Compile the step's MDP maths with TorchInductor (ours; needs a C++ compiler, 15-30 s at start,
     cached on disk). Same maths as eager to float32 rounding, not bitwise; see env/fused.py."""

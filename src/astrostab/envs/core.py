@@ -7,7 +7,8 @@ does the same way (legged_gym's and mjlab's `step`). One `step()` runs, in this 
   3. `_evaluate_step()`: count the step, terminations, rewards; -> time_outs, dones (N,)
   4. for the envs that ended: `_final_observations` (if kept), `_finish_episodes` (episode logs), `_reset_envs`,
      `_derive_reset`
-  5. `_step_frames()`: this step's frames, pushed on the stacks (a reset env's first frame is its start state)
+  5. `_step_frames()`, `_corrupt_frames()`: this step's frames (noise added), pushed on the stacks (a reset
+     env's first frame is its start state)
   6. `_after_step(log)`: curriculum and metrics; `_check_outputs()`
 """
 
@@ -78,6 +79,7 @@ class BatchedEnv(VecEnv):
             self._reset_envs(done_ids)
             self._derive_reset(done_ids)
         self._step_frames()
+        self._corrupt_frames()
         for stack, frame in self._stack_frames:
             stack.push(frame)
         if done_ids.numel() > 0:
@@ -91,6 +93,7 @@ class BatchedEnv(VecEnv):
         """Clear the stacks of freshly reset envs `ids` and start them with their first frame."""
         self._derive_reset(ids)
         self._frames()
+        self._corrupt_frames()
         for stack, frame in self._stack_frames:
             stack.reset(ids, frame[ids])
 
@@ -133,6 +136,9 @@ class BatchedEnv(VecEnv):
 
     def _step_frames(self) -> None:
         self._frames()
+
+    def _corrupt_frames(self) -> None:
+        """Observation noise on this step's frames, before they are pushed (none by default)."""
 
     def _finish_episodes(self, ids: torch.Tensor) -> dict:
         return {}

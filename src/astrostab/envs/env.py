@@ -26,6 +26,7 @@ from astrostab.envs import terminations as term
 from astrostab.envs.config import EnvCfg
 from astrostab.envs.core import BatchedEnv
 from astrostab.envs.curriculum import Curriculum, SuccessCohort
+from astrostab.envs.domain import DomainRandomizer, model_fields_drawn
 from astrostab.envs.observations import ACTOR_FRAME_DIM, CRITIC_FRAME_DIM, actor_frame, critic_frame
 from astrostab.envs.randomization import nominal_fallback, sample_starts
 from astrostab.envs.spec import MdpSpec
@@ -55,6 +56,9 @@ class AstroEnv(BatchedEnv):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ConfigError(f"num_envs must be an int >= 1, got {num_envs!r}")
         self.cfg = cfg
+        if model_fields_drawn(cfg.domain) and cfg.sim.backend != "rollout":
+            raise ConfigError(f"config key 'env.domain' randomizes model fields per world, which env.sim.backend="
+                              f"{cfg.sim.backend!r} does not yet do; use rollout (delay, noise and pushes run on both)")
         oc = cfg.observations
         self._init_core(num_envs, device, {"actor": (oc.actor_frames, ACTOR_FRAME_DIM),
                                            "critic": (oc.critic_frames, CRITIC_FRAME_DIM)})
@@ -70,6 +74,8 @@ class AstroEnv(BatchedEnv):
         self.state = allocate(num_envs, NUM_JOINTS, torch.tensor(mdp.target.quat_wxyz), device)
         self.curriculum = Curriculum(cfg.curriculum, self._curriculum_scales(), cfg.terminations.ang_vel_min_radps)
         self._build_buffers()
+        self.domain = DomainRandomizer(cfg.domain, self.sim, self.model, int(self.model.jnt_bodyid[0]), num_envs,
+                                       self.dt, seed, device)
         # the declared ends and the calm test read the buffers above: bound once, after them
         self._ends = [functools.partial(t.func, **t.params(self)) for t in self.mdp.terminations]
         self._calm = functools.partial(self.mdp.calm.func, **self.mdp.calm.params(self))
@@ -172,7 +178,9 @@ class AstroEnv(BatchedEnv):
         s.last_actions.copy_(s.actions)
         torch.clamp(actions.to(self.device), -1.0, 1.0, out=s.actions)
         s.joint_vel_prev.copy_(s.joint_vel)
-        return self.sim.step(self._targets(s.actions)).to(self.device)
+        targets = self.domain.delay(self._targets(s.actions))
+        self.domain.push(self.episode_length_buf, self.sim.qvel)
+        return self.sim.step(targets).to(self.device)
 
     def _post_physics(self, diverged: torch.Tensor) -> None:
         """The MDP state of every env; a diverged world's is zeroed."""
@@ -311,6 +319,11 @@ class AstroEnv(BatchedEnv):
         actor_frame(self.state, self._actor_frame, self.joint_nominal)
         critic_frame(self.state, self._actor_frame, self._critic_frame)
 
+    def _corrupt_frames(self) -> None:
+        """The actor's observation noise (env.domain), after the critic has copied the clean frame."""
+        if self.domain.noise:
+            self.domain.corrupt(self._actor_frame)
+
     def _final_observations(self, ids: torch.Tensor) -> dict:
         """The last observation and base state of the envs `ids` that just ended, before their reset."""
         actor_frame(self.state, self._actor_frame, self.joint_nominal)
@@ -362,6 +375,7 @@ class AstroEnv(BatchedEnv):
             t[ids] = 0.0
         s.joint_vel_prev[ids] = torch.as_tensor(qvel[:, 6:], dtype=torch.float32, device=self.device)
         self._targets_buf[ids] = self.joint_nominal
+        self.domain.reset(ids, self.joint_nominal)
         self.episode_length_buf[ids] = 0
         self.episode_sums[:, ids] = 0.0
         self.stable_steps[ids] = 0
@@ -448,6 +462,7 @@ class AstroEnv(BatchedEnv):
             "episode_sum_terms": list(self.reward_names),
             "targets": self._targets_buf.clone(),
             "target_quat": self.state.target_quat.clone(),
+            **self.domain.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -472,6 +487,7 @@ class AstroEnv(BatchedEnv):
         self._targets_buf.copy_(state["targets"])
         if "target_quat" in state:  # absent in checkpoints of older runs, whose target was the fixed one
             st.target_quat.copy_(state["target_quat"])
+        self.domain.load_state_dict(state)
         derive(st, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index)
 
     def _load_episode_sums(self, state: dict) -> None:

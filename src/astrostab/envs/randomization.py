@@ -62,6 +62,10 @@ def sample_starts(
     qvel[:, 0:3] = _uniform(gen, (k, 3), lin_lo, lin_width)
     w = cfg.ang_vel_radps
     qvel[:, 3:6] = _uniform(gen, (k, 3), -w, w - (-w))
+    if cfg.tilt_axis == "random":  # drawn last, so that every other start value is the one-axis draw's
+        direction = torch.randn(k, 3, generator=gen, dtype=f64)
+        direction /= torch.linalg.vector_norm(direction, dim=1, keepdim=True).clamp_min(1e-12)
+        qpos[:, 3:7] = quat_from_axis_angle(direction, angle)
     return qpos, qvel, axis
 
 

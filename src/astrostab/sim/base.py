@@ -40,6 +40,10 @@ class SimBackend(Protocol):
         """Sensors (k, nsensordata) at k candidate full states, no world changed (contact-free resets)."""
         ...
 
+    def set_world_fields(self, ids: np.ndarray, fields: dict[str, np.ndarray], recompute_constants: bool) -> None:
+        """Give worlds `ids` their own values (k, ...) of the named MjModel fields (domain randomization)."""
+        ...
+
     def state_dict(self) -> dict[str, torch.Tensor]:
         """Everything needed to continue every world bit for bit."""
         ...

@@ -11,6 +11,7 @@ lags the expected time, which `step()` reports per world in `diverged`.
 
 from __future__ import annotations
 
+import copy
 import os
 
 import mujoco
@@ -36,6 +37,7 @@ class RolloutSim:
         self._rollout = rollout.Rollout(nthread=self.nthread)
         self._datas = [mujoco.MjData(model) for _ in range(max(self.nthread, 1))]
         self._models = [model] * num_worlds  # skip_checks needs one model per world
+        self._probe_models = self._models  # probes judge candidate starts on the default model
         n, ns, nu = num_worlds, index.nstate, model.nu
         self.state = np.zeros((n, ns))  # current state of every world
         self._control = np.zeros((n, substeps, nu))  # targets held over the substeps
@@ -92,7 +94,7 @@ class RolloutSim:
         ctrl, traj, sens = self._probe_ctrl[:k], self._probe_traj[:k], self._probe_sens[:k]
         ctrl[:, 0] = self.index.joint_mid
         self._rollout.rollout(
-            self._models[:k],
+            self._probe_models[:k],
             self._datas,
             np.ascontiguousarray(states),
             ctrl,
@@ -103,6 +105,19 @@ class RolloutSim:
         )
         # rollout records the sensors computed inside mj_step, i.e. at the state before integration
         return sens[:, 0].copy()
+
+    def set_world_fields(self, ids: np.ndarray, fields: dict[str, np.ndarray], recompute_constants: bool) -> None:
+        """Write model fields (k, ...) of worlds `ids` into their own models (copied from the default on first use);
+        with `recompute_constants`, MuJoCo's derived constants of those models follow (mj_setConst)."""
+        if self._models is self._probe_models:
+            self._models = [copy.copy(self.model) for _ in range(self.num_worlds)]
+        scratch = self._datas[0]
+        for j, i in enumerate(ids.tolist()):
+            m = self._models[i]
+            for name, value in fields.items():
+                getattr(m, name)[...] = value[j]
+            if recompute_constants:
+                mujoco.mj_setConst(m, scratch)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """Every world's full physics state and last sensors (copies), to continue bit for bit."""

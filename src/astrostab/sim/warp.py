@@ -150,6 +150,12 @@ class WarpSim:
             out[lo : lo + k] = p["sensordata"][:k].double().cpu().numpy()
         return out
 
+    def set_world_fields(self, ids: np.ndarray, fields: dict[str, np.ndarray], recompute_constants: bool) -> None:
+        """Not yet: MuJoCo Warp takes per-world model fields as arrays with a world axis, not written here."""
+        raise NotImplementedError(
+            f"env.domain randomizes model fields {sorted(fields)} per world, which the warp backend does not yet "
+            "do; use env.sim.backend=rollout (action delay, observation noise and pushes run on both)")
+
     def state_dict(self) -> dict[str, torch.Tensor]:
         """Every world's state, last sensors and solver warm start (copies on the CPU), to continue exactly."""
         names = {"sim_qpos": self.qpos, "sim_qvel": self.qvel, "sim_act": self._act, "sim_time": self.time,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
 
 from astrostab.config import ConfigError, apply_overrides
 from astrostab.envs.config import EnvCfg
@@ -12,11 +11,6 @@ from astrostab.envs.env import AstroEnv
 from astrostab.envs.spec import MdpSpec, TargetAttitude
 from astrostab.tasks.recipes import paper
 from astrostab.train.config import TrainCfg
-
-TeacherMode = Literal["table_first", "feedback_first"]
-"""How a task's teacher stage is built (astrostab.teacher): a posture table searched open loop, then the
-attitude feedback identified on it (`table_first`, a target that moves with the start); or the feedback toward
-a fixed target first, then postures searched with it in the loop (`feedback_first`)."""
 
 
 @dataclass(frozen=True)
@@ -31,8 +25,8 @@ class Task:
     """The task's best recipe (the default preset)."""
     shipped_policy: str | None = None
     """The best policy of the task, relative to astrostab/assets (beside it, its .md card)."""
-    teacher: TeacherMode | None = None
-    """The task's teacher stage (None: the task has none, and `teacher.enabled` is refused)."""
+    teacher: bool = False
+    """The task has the teacher stage (astrostab.teacher); without it `teacher.enabled` is refused."""
     extra_presets: dict[str, Callable[[], TrainCfg]] = field(default_factory=dict)
     default_preset: str = "cpu"
 
@@ -60,27 +54,14 @@ class Task:
         if cfg.task != self.name:
             raise ConfigError(f"config key 'task' = {cfg.task!r}, but this is task {self.name!r}")
         tc = cfg.teacher
-        if tc.enabled and self.teacher is None:
+        if tc.enabled and not self.teacher:
             raise ConfigError(f"config key 'teacher.enabled' is true, but task {self.name!r} has no teacher stage")
-        fixed = self.teacher == "feedback_first"  # a fixed target: only this order has a table to search
-        if tc.enabled and fixed and tc.order == "table_first":
-            raise ConfigError(f"config key 'teacher.order' is table_first, but task {self.name!r} has a fixed target: "
-                              "its postures are searched with the feedback in the loop (teacher.order=task)")
-        if tc.enabled and fixed and tc.feedback_gain == 0.0:
+        if tc.enabled and self.target.mode == "fixed" and tc.feedback_gain == 0.0:
             raise ConfigError(
                 f"config key 'teacher.enabled' is true, but task {self.name!r} has a fixed target: its teacher is "
                 "the feedback toward that target (with postures per start bin searched under it where teacher.axes "
                 "names axes), so teacher.feedback_gain must be > 0"
             )
-        in_loop = fixed or tc.order == "feedback_first"
-        if tc.loop_refine and (in_loop or tc.feedback_gain == 0.0):
-            why = "the table is searched in the loop already" if in_loop else "teacher.feedback_gain is 0"
-            raise ConfigError(f"config key 'teacher.loop_refine' is true, but {why}: there is no open-loop table "
-                              "to refine with the feedback (set teacher.loop_refine=false)")
-
-    def teacher_order(self, cfg: TrainCfg) -> TeacherMode:
-        """The order of the stage `cfg` runs: `teacher.order`, or the task's own where that says `task`."""
-        return self.teacher if cfg.teacher.order == "task" else cfg.teacher.order
 
     def make_env(self, cfg: EnvCfg, num_envs: int, seed: int = 0, device: str = "cpu") -> AstroEnv:
         """The task's batched env (an rsl_rl VecEnv) of env config `cfg`."""

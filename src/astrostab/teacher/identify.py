@@ -74,7 +74,7 @@ def identify_feedback(cfg: TrainCfg, table: TiltTable, path: Path, seed: int,
                              f"{PROBE_STEPS} steps under every probe; raise teacher.feedback_starts")
         de = (err[:, 1:] - err[:, :1])[ok].reshape(-1, 3)
         dd = delta[:, 1:][ok].reshape(-1, NUM_JOINTS)
-        jac = torch.linalg.lstsq(dd, de).solution.T.contiguous()
+        jac = torch.linalg.lstsq(dd, de, driver="gelsd").solution.T.contiguous()  # gelsy is not repeatable
         resid = de - dd @ jac.T
         r2 = 1.0 - resid.pow(2).sum(0) / (de - de.mean(0)).pow(2).sum(0).clamp_min(1e-12)
         atomic_write(path, lambda f: np.savez(f, jacobian=jac.numpy(), starts=int(ok.sum()), r2=r2.numpy()))

@@ -3,24 +3,19 @@
 from __future__ import annotations
 
 import time
-import zipfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
-import numpy as np
 import torch
 
 from astrostab.envs import AstroEnv
 from astrostab.robot import MIRROR_PERM, MIRROR_SIGN, NUM_JOINTS
 from astrostab.teacher.rollouts import METER, draw_pool, run_held, wins_of
 from astrostab.teacher.table import Loop, TiltTable, attitude_bin, bins_per_axis, load_table, mirror_partner, save_table
-from astrostab.train.checkpoint import atomic_write
 from astrostab.train.config import TeacherCfg, TrainCfg
 
 TABLE_FILE = "teacher_table.npz"
-
-LOOP_FILE = "teacher_table_loop.npz"
 
 def _split(pool_bin: torch.Tensor, b: int, seed: int, cap: int) -> tuple[torch.Generator, torch.Tensor, torch.Tensor]:
     """Bin b's own generator, its held-out validation starts and its search starts (pool indices)."""
@@ -180,51 +175,3 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
         save(offsets, True)
     env.close()
     return TiltTable(offsets, tc.bin_deg, max_deg)
-
-def refine_in_loop(cfg: TrainCfg, table: TiltTable, path: Path, seed: int, log: Callable[[str], None] = print
-                   ) -> torch.Tensor:
-    """The open-loop table's weak bins searched again with its feedback in every rollout, on the search's own pool
-    and splits (`seed` is the search's), each bin saved to `path` as it finishes (a rerun continues from it)."""
-    tc = cfg.teacher
-    loop: Loop = (table.feedback, table.damping)
-    nb = table.nb
-    todo = [a * nb + i for a in tc.axes for i in range(nb)]
-    offsets, done = table.offsets.clone(), []
-    held_wins = torch.full((3 * nb,), -1, dtype=torch.long)
-    if path.is_file():
-        try:
-            with np.load(path) as saved:
-                offsets, done = torch.from_numpy(saved["offsets"]).float(), [int(b) for b in saved["done"]]
-                held_wins = torch.from_numpy(saved["held_wins"]).long()
-        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
-            raise ValueError(f"teacher table {path}: not a {LOOP_FILE} ({type(e).__name__}: {e})") from None
-        if offsets.shape != table.offsets.shape:
-            raise ValueError(f"teacher table {path}: offsets of shape {tuple(offsets.shape)}, the table has "
-                             f"{tuple(table.offsets.shape)}")
-    if all(b in done for b in todo):
-        return offsets
-
-    def save() -> None:
-        atomic_write(path, lambda f: np.savez(f, offsets=offsets.numpy(), done=np.array(sorted(done), dtype=np.int64),
-                                              held_wins=held_wins.numpy()))
-
-    sr = _search_setup(cfg, seed, table.max_deg, nb, todo)
-    done += [b for b in todo if b not in done and not (len(sr.splits[b][1]) and len(sr.splits[b][2]))]  # nothing
-    todo = [b for b in todo if b not in done]
-    if todo and bool((held_wins[todo] < 0).any()):  # the table's wins with the feedback on, all bins in one go
-        held_wins[todo] = torch.tensor(_held_wins(sr, todo, offsets, loop))
-        save()
-    t0 = time.time()
-    for b in todo:
-        m = len(sr.splits[b][1])
-        if held_wins[b] < tc.refine_below * m:
-            gen = torch.Generator().manual_seed(seed * 1009 + b + 2_000_003)
-            mean, wins = _refine(sr, b, offsets[b], tc, gen, loop)
-            log(f"teacher: bin {b} refined in the loop; held-out starts: refined {wins}/{m}, table "
-                f"{int(held_wins[b])}/{m}" + (" (kept)" if wins > held_wins[b] else "") + f"; {time.time() - t0:.0f} s")
-            if wins > held_wins[b]:
-                offsets[b], held_wins[b] = mean, wins
-        done.append(b)
-        save()
-    sr.env.close()
-    return offsets

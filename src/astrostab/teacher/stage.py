@@ -1,10 +1,9 @@
 """The teacher stage after PPO: what it will run (a plan with a time estimate), its sizes, and the run itself.
 
-A task opts in with `Task.teacher` (astrostab.tasks.base): `table_first` searches a posture table open loop,
-then identifies the attitude feedback on it (and searches the weak bins again with it in the loop);
-`feedback_first` identifies the feedback toward a fixed target, then searches postures with it in the loop.
-DAgger then distils the teacher into the paper's actor. `teacher.scale` shrinks every size of the stage
-(`astrostab train` sets it for a run smaller than its preset), so that a smoke run gets a smoke stage.
+A task opts in with `Task.teacher` (astrostab.tasks.base). With the feedback on (`teacher.feedback_gain`), it is
+identified under the brace first, then postures per bin of the start attitude are searched with it in the loop
+(else open loop); DAgger then distils the teacher into the paper's actor. `teacher.scale` shrinks every size of
+the stage (`astrostab train` sets it for a run smaller than its preset), so that a smoke run gets a smoke stage.
 """
 
 from __future__ import annotations
@@ -18,12 +17,13 @@ from pathlib import Path
 
 import torch
 
+from astrostab.envs.observations import ACTOR_FRAME_DIM
 from astrostab.robot import NUM_JOINTS
-from astrostab.tasks import get_task, make_env
+from astrostab.tasks import make_env
 from astrostab.teacher.dagger import distill
 from astrostab.teacher.identify import FEEDBACK_FILE, PROBE_STEPS, PROBES, identify_feedback
 from astrostab.teacher.rollouts import METER
-from astrostab.teacher.search import LOOP_FILE, TABLE_FILE, refine_in_loop, search_table
+from astrostab.teacher.search import TABLE_FILE, search_table
 from astrostab.teacher.table import TiltTable, bins_per_axis, mirror_partner
 from astrostab.train.checkpoint import load_checkpoint, save_checkpoint
 from astrostab.train.config import TrainCfg
@@ -76,6 +76,8 @@ class Part:
     batches: int
     worlds: int
     steps: int
+    share: float = 1.0
+    """Expected share of the batches that run (a refinement runs only for the weak bins)."""
 
 
 def plan(cfg: TrainCfg) -> list[Part]:
@@ -87,47 +89,51 @@ def plan(cfg: TrainCfg) -> list[Part]:
     bins = len(tc.axes) * nb
     worlds = tc.population * tc.starts_per_candidate
     held = min(tc.validation_starts, worlds // 2)  # a bin's held-out starts (fewer where its pool is small)
-    feedback_first = get_task(cfg.task).teacher_order(cfg) == "feedback_first"
     parts: list[Part] = []
-    identify = Part("identify", f"attitude feedback J on {tc.feedback_starts} starts x {PROBES + 1} probes",
-                    1, tc.feedback_starts * (PROBES + 1), PROBE_STEPS)
-    if feedback_first and tc.axes:
-        parts.append(identify)
+    if tc.feedback_gain > 0.0:
+        parts.append(Part("identify", f"attitude feedback J on {tc.feedback_starts} starts x {PROBES + 1} probes",
+                          1, tc.feedback_starts * (PROBES + 1), PROBE_STEPS))
     if bins:
         per_bin = tc.rounds + math.ceil(2 * held / worlds)
-        loop = " with the feedback in the loop" if feedback_first else " open loop"
+        loop = " with the feedback in the loop" if tc.feedback_gain > 0.0 else " open loop"
         parts.append(Part("search", f"{bins} bins of {tc.bin_deg:g} deg x {tc.rounds} CEM rounds of {tc.population} "
                           f"candidates x {tc.starts_per_candidate} starts{loop}", bins * per_bin, worlds, ep))
         refine = tc.refine_rounds * math.ceil(tc.population * tc.refine_starts / worlds) + math.ceil(held / worlds)
         if tc.refine_below > 0.0:
             parts.append(Part("refine", f"weak bins: {tc.refine_rounds} rounds x {tc.refine_starts} starts",
-                              bins * refine, worlds, ep))
+                              bins * refine, worlds, ep, REFINE_SHARE))
         pairs = sum(1 for b in range(3 * nb) if b // nb in tc.axes and mirror_partner(b, nb) is not None)
         if tc.mirror and pairs:
             parts.append(Part("mirror", f"{pairs} roll/yaw bins try their partner's mirror image",
                               pairs * math.ceil(2 * held / worlds), worlds, ep))
-    if not feedback_first and tc.feedback_gain > 0.0:
-        parts.append(identify)
-        if tc.loop_refine and bins:
-            parts.append(Part("loop refine", "weak bins searched again with the feedback in the loop",
-                              bins * refine + math.ceil(bins * held / worlds), worlds, ep))
     parts.append(Part("dagger", f"{tc.dagger_rounds + 1} rollouts of {tc.dagger_envs} envs x {tc.dagger_steps} steps",
                       tc.dagger_rounds + 1, tc.dagger_envs, tc.dagger_steps))
     return parts
 
 
+REFINE_SHARE = 0.3
+"""Share of the bins a refinement searches again (below `refine_below`): 2 and 3 of 10 in the two
+`astrostab train` runs of docs/experiments.md (TR1, TR603)."""
+
 CALIBRATION_WORLDS = 256
 """Largest env the estimate times: beyond it a step's cost grows in proportion to the worlds (2 cores busy)."""
 
+CALIBRATION_WARMUP = 60
+"""Steps before the timed ones: by then the brace touches the walls (20-40 steps), and a step with contacts
+costs about twice a free-floating one."""
+
 
 def step_seconds(cfg: TrainCfg, worlds: int, steps: int = 10) -> float:
-    """Wall time of one env step of `worlds` worlds of the stage's env, measured on at most CALIBRATION_WORLDS
-    worlds (after one warm-up step) and scaled in proportion beyond that."""
+    """Wall time of one braced env step of `worlds` worlds of the stage's env (final level), measured on at most
+    CALIBRATION_WORLDS worlds after CALIBRATION_WARMUP steps, and scaled in proportion beyond that."""
     n = min(worlds, CALIBRATION_WORLDS)
     env = make_env(cfg.task, cfg=cfg.env, num_envs=n, seed=0)
     try:
+        env.curriculum.pin("final")
+        env.reset()
         zero = torch.zeros(n, env.num_actions)
-        env.step(zero)
+        for _ in range(CALIBRATION_WARMUP):
+            env.step(zero)
         t0 = time.perf_counter()
         for _ in range(steps):
             env.step(zero)
@@ -136,21 +142,59 @@ def step_seconds(cfg: TrainCfg, worlds: int, steps: int = 10) -> float:
         env.close()
 
 
+def dagger_learner_seconds(cfg: TrainCfg, repeats: int = 5) -> float:
+    """What DAgger adds to its env steps: the student's forward pass in every step of its rollouts and the
+    regression after every round (epochs over all samples so far), from timed passes of the actor."""
+    from astrostab.train.policy import build_actor
+
+    tc = cfg.teacher
+    actor = build_actor(cfg)
+    obs_dim = cfg.env.observations.actor_frames * ACTOR_FRAME_DIM
+    opt = torch.optim.Adam(actor.mlp.parameters(), lr=tc.learning_rate)
+    x, y = torch.randn(tc.batch_size, obs_dim), torch.zeros(tc.batch_size, NUM_JOINTS)
+    with torch.no_grad():
+        batch = torch.randn(tc.dagger_envs, obs_dim)
+        actor.mlp(batch)
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            actor.mlp(batch)
+        forward = (time.perf_counter() - t0) / repeats
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        loss = torch.nn.functional.mse_loss(actor.mlp(x), y)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    update = (time.perf_counter() - t0) / repeats
+    rounds = tc.dagger_rounds + 1
+    per_round = tc.dagger_envs * math.ceil(tc.dagger_steps / tc.sample_every)
+    samples = tc.epochs * per_round * rounds * (rounds + 1) // 2  # round r trains on (r + 1) rounds' samples
+    return (rounds - 1) * tc.dagger_steps * forward + math.ceil(samples / tc.batch_size) * update
+
+
 def estimate(cfg: TrainCfg, parts: list[Part]) -> dict[str, float]:
-    """Seconds each part takes at most: its env steps at the step time measured for its world count."""
+    """Seconds each part is expected to take: its env steps (times its expected share) at the braced step time
+    measured for its world count; DAgger adds its learner's passes."""
     cost = {w: step_seconds(cfg, w) for w in sorted({p.worlds for p in parts})}
-    return {p.name: p.batches * p.steps * cost[p.worlds] for p in parts}
+    out = {p.name: p.batches * p.share * p.steps * cost[p.worlds] for p in parts}
+    if "dagger" in out:
+        out["dagger"] += dagger_learner_seconds(cfg)
+    return out
 
 
 def describe_plan(cfg: TrainCfg, parts: list[Part], seconds: dict[str, float]) -> str:
     """The plan as printed before the stage starts."""
     tc = cfg.teacher
-    scale = "" if tc.scale >= 1.0 else f", at {tc.scale:.3g} of the recipe's size (teacher.scale)"
-    lines = [f"teacher stage ({get_task(cfg.task).teacher_order(cfg)}{scale}):"]
+    scale = "" if tc.scale >= 1.0 else f" at {tc.scale:.3g} of the recipe's size (teacher.scale)"
+    lines = [f"teacher stage{scale}:"]
     for p in parts:
+        share = "" if p.share >= 1.0 else (f" (expected for {p.share:.0%} of them, the weak bins; "
+                                           f"<= {_hms(seconds[p.name] / p.share)} if every bin is weak)")
         lines.append(f"  {p.name:<12} {p.what}: {p.batches} rollouts of {p.worlds} worlds x <= {p.steps} steps, "
-                     f"<= {_hms(seconds[p.name])}")
-    lines.append(f"  total        <= {_hms(sum(seconds.values()))} (rollouts end early when every world has ended)")
+                     f"~{_hms(seconds[p.name])}{share}")
+    bound = sum(seconds[p.name] / p.share for p in parts)
+    lines.append(f"  total        ~{_hms(sum(seconds.values()))} expected (<= {_hms(bound)}; rollouts end early "
+                 "when every world has ended)")
     return "\n".join(lines)
 
 
@@ -182,21 +226,14 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
     t0 = time.time()
     seed, tc = cfg.runner.seed, cfg.teacher
     METER.reset()
-    if get_task(cfg.task).teacher_order(cfg) == "feedback_first" and tc.axes:  # the feedback, then postures
+    feedback = None
+    if tc.feedback_gain > 0.0:  # the feedback first, under the brace, so that postures are searched with it
         brace = TiltTable(torch.zeros(3, NUM_JOINTS), tc.bin_deg, tc.bin_deg / 2)  # one bin per axis, all zero
         feedback = _measured("identify", log, identify_feedback, cfg, brace, run_dir / FEEDBACK_FILE, seed + 3, log)
-        table = _measured("search", log, search_table, cfg, run_dir / TABLE_FILE, seed + 1, log,
-                          loop=(feedback, tc.feedback_damping_s))
-        table.feedback, table.damping, table.by_start = feedback, tc.feedback_damping_s, True
-    else:
-        table = _measured("search", log, search_table, cfg, run_dir / TABLE_FILE, seed + 1, log)
-        if tc.feedback_gain > 0.0:
-            table.feedback = _measured("identify", log, identify_feedback, cfg, table, run_dir / FEEDBACK_FILE,
-                                       seed + 3, log)
-            table.damping = tc.feedback_damping_s
-            if tc.loop_refine:
-                table.offsets = _measured("loop refine", log, refine_in_loop, cfg, table, run_dir / LOOP_FILE,
-                                          seed + 1, log)
+    loop = None if feedback is None else (feedback, tc.feedback_damping_s)
+    table = _measured("search", log, search_table, cfg, run_dir / TABLE_FILE, seed + 1, log, loop=loop)
+    table.feedback, table.damping = feedback, tc.feedback_damping_s if feedback is not None else 0.0
+    table.by_start = True  # the bin of the start's attitude: a target that is the start has the same one
     actor = build_actor(cfg)
     actor.load_state_dict({k: v.cpu() for k, v in payload["actor_state_dict"].items()})
     _measured("dagger", log, distill, cfg, actor, table, seed + 2, log)

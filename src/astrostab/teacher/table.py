@@ -54,7 +54,7 @@ class TiltTable:
                  damping: float = 0.0, by_start: bool = False):
         self.offsets, self.bin_deg, self.max_deg = offsets, bin_deg, max_deg
         self.feedback, self.damping = feedback, damping
-        self.by_start = by_start  # a fixed-target task: the bin is the start's attitude, not the target's
+        self.by_start = by_start  # the bin of the start's attitude (a fixed target tells no starts apart)
         self.nb = offsets.shape[0] // 3
 
     def __call__(self, target_quat: torch.Tensor, q_diff: torch.Tensor | None = None,

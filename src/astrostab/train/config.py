@@ -125,10 +125,6 @@ class TeacherCfg:
 
     enabled: bool = False
     """Run the stage after PPO's last iteration; the student becomes the run's policy (model_student.pt)."""
-    order: Literal["task", "table_first", "feedback_first"] = "task"
-    """`task`: the order the task declares (astrostab.tasks.base.TeacherMode); `table_first`: postures searched
-    open loop, then the feedback identified on them; `feedback_first`: the feedback under the brace first, then
-    postures searched with it in the loop (a fixed target needs this order)."""
     scale: float = bounded(1.0, 0.0, 1.0, open_lo=True)
     """Fraction of the stage's sizes to run (bins, starts, candidates, rounds, DAgger); 1 is the recipe.
     `astrostab train` sets it to the share of the preset's PPO budget that a smaller run asks for."""
@@ -164,14 +160,12 @@ class TeacherCfg:
     where that wins more of its held-out starts: a second, free candidate from a mirror-symmetric robot."""
     feedback_gain: float = bounded(0.0, 0.0, 100.0)
     """k of the teacher's attitude feedback: it adds -k pinv(J) e to its bin's offset, e the attitude error the
-    actor reads in q_diff and J the braced attitude's response to the offset, identified after the search (0: off)."""
+    actor reads in q_diff and J the braced attitude's response to the offset, identified under the brace before
+    the postures are searched with the feedback in the loop (0: off, postures searched open loop)."""
     feedback_damping_s: float = bounded(0.0, 0.0, 100.0)
     """tau: the feedback corrects e + tau w, w the body angular velocity the actor observes (0: proportional only)."""
-    loop_refine: bool = False
-    """With the feedback on a table searched open loop (task stabilize): after J, each bin whose offset plus the
-    feedback wins less than `refine_below` of its held-out starts is searched again with the feedback in the loop."""
     feedback_starts: int = bounded(512, 1, 100_000)
-    """Final-level starts on which J is identified (each under its offset and 3 perturbed copies of it)."""
+    """Final-level starts on which J is identified (each under the brace and 3 perturbed copies of it)."""
     feedback_std: float = bounded(0.05, 0.0, 1.0, open_lo=True)
     """Std of the identification's perturbations of the offset (action space)."""
     dagger_rounds: int = bounded(8, 0, 1000)
@@ -253,9 +247,9 @@ ADDED_KEYS = (
     "teacher.feedback_damping_s",
     "teacher.feedback_starts",
     "teacher.feedback_std",
-    "teacher.loop_refine",
     "teacher.scale",
-    "teacher.order",
+    "env.domain",
+    "env.randomization.tilt_axis",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 
@@ -269,9 +263,11 @@ REMOVED_KEYS: dict[str, Any] = {
     "env.rewards.orientation_fine_exp": 0.0,
     "env.rewards.orientation_fine_width_deg": 5.0,
     "policy.noise_hold_steps": 1,
+    "teacher.loop_refine": False,
+    "teacher.order": {"task", "feedback_first"},
 }
 """Keys removed because no preset used them and their experiments did not help (docs/experiments.md), with
-the one value a saved config may still hold for them: that value is what today's code does."""
+the one value (or set of values) a saved config may still hold for them: what today's code does."""
 
 TARGET_ATTITUDE_TASKS = {"start": "stabilize", "fixed": "reorient"}
 """`env.target_attitude` of configs saved before tasks existed: which task that reading now is."""
@@ -301,7 +297,10 @@ def load_train_cfg(data: dict[str, Any], filled: list[str] | None = None) -> Tra
         data.setdefault("task", TARGET_ATTITUDE_TASKS[mode])
     for key, supported in REMOVED_KEYS.items():
         found, value = _pop(data, key)
-        same = list(value) == supported if isinstance(value, list | tuple) else value == supported
+        if isinstance(supported, set):
+            same = value in supported
+        else:
+            same = list(value) == supported if isinstance(value, list | tuple) else value == supported
         if found and not same:
             raise ConfigError(
                 f"config key '{key}' = {value!r} was removed (only {supported!r}, what the code now does, loads); "

@@ -30,5 +30,5 @@ TASK = Task(
     gym_id="astrostab/Reorient-v0",
     cpu=cpu,
     shipped_policy="policies/reorient.pt",
-    teacher="feedback_first",
+    teacher=True,
 )

@@ -11,11 +11,11 @@ from astrostab.train.config import TrainCfg
 
 
 def cpu() -> TrainCfg:
-    """The shared 2-core recipe with the feedback on the open-loop table, whose weak bins are then searched
-    again with the feedback in the loop (docs/experiments.md)."""
+    """The shared 2-core recipe with the feedback identified under the brace first, then postures per 10 deg bin
+    searched with it in the loop: the open-loop table's result in half its time (docs/experiments.md, TR1)."""
     cfg = cpu_base("stabilize")
-    cfg.teacher.feedback_gain = 1.5
-    cfg.teacher.loop_refine = True
+    t = cfg.teacher
+    t.feedback_gain, t.bin_deg, t.rounds, t.refine_rounds = 1.5, 10.0, 5, 4
     return cfg
 
 
@@ -26,5 +26,5 @@ TASK = Task(
     gym_id="astrostab/Stabilize-v0",
     cpu=cpu,
     shipped_policy="policies/stabilize.pt",
-    teacher="table_first",
+    teacher=True,
 )
