@@ -72,6 +72,8 @@ class DomainRandomizer:
         self._ring = None if hi == 0 else torch.zeros(hi + 1, num_envs, model.nu, device=device)
         self._slot = 0
         self._rows = torch.arange(num_envs, device=device)
+        self._flat_idx = torch.zeros(num_envs, dtype=torch.long, device=device)  # row of each world's target
+        self._delayed = torch.zeros(num_envs, model.nu, device=device)
         self.noise = [(NOISE_SLICES[k], getattr(cfg, k)) for k in NOISE_SLICES if getattr(cfg, k) > 0.0]
         width = max((s.stop - s.start for s, _ in self.noise), default=0)
         self._noise_buf = torch.empty(num_envs, width, device=device)
@@ -150,10 +152,11 @@ class DomainRandomizer:
         """The targets each world receives this step: its own, `delays[i]` policy steps old."""
         if self._ring is None:
             return targets
-        n = self.max_delay + 1
+        n, worlds = self.max_delay + 1, self.num_envs
         self._slot = (self._slot + 1) % n
         self._ring[self._slot] = targets
-        return self._ring[(self._slot - self.delays) % n, self._rows]
+        idx = torch.sub(self._slot + n, self.delays, out=self._flat_idx).remainder_(n).mul_(worlds).add_(self._rows)
+        return torch.index_select(self._ring.view(n * worlds, -1), 0, idx, out=self._delayed)
 
     def push(self, episode_length: torch.Tensor, qvel: torch.Tensor) -> None:
         """Kick the base of every world whose episode reaches its push step now (before the physics step)."""
