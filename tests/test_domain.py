@@ -164,8 +164,8 @@ def test_a_resumed_randomized_env_continues_bit_for_bit():
 
 
 def test_model_fields_on_the_warp_backend_and_reversed_ranges_are_one_line_errors():
-    with pytest.raises(ConfigError, match=r"env\.domain.*warp"):
-        _env("sim.backend=warp", "domain.friction_scale=0.5,1.5")
+    with pytest.raises(ConfigError, match=r"env\.domain\.mass_scale.*warp"):
+        _env("sim.backend=warp", "domain.mass_scale=0.9,1.1")
     with pytest.raises(ConfigError, match=r"domain\.kp_scale.*low <= high"):
         _env("domain.kp_scale=1.2,0.8")
 

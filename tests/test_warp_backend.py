@@ -252,3 +252,38 @@ def test_cuda_without_a_gpu_is_one_line(tmp_path, capsys, monkeypatch):
     rc = main(["train", "--backend", "warp", "--device", "cuda", "--num-envs", "2", "--run-dir", str(tmp_path)])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc != 0 and len(err) == 1 and "CUDA GPUs" in err[0], err
+
+
+def test_per_world_friction_and_gains_on_warp_match_native():
+    """env.domain's friction and kp draws on the warp backend: each world its own field values (the same draws
+    as native), and braced trajectories that follow native's with the same draws far closer than native's without
+    them (low friction slides, so float32 against float64 parts sooner than in the nominal test)."""
+    dr = ["env.domain.friction_scale=0.4,0.6", "env.domain.kp_scale=0.8,1.2"]
+    envs = []
+    for backend, extra in (("rollout", dr), ("warp", dr), ("rollout", [])):
+        c = apply_overrides(cpu("stabilize"), [*extra, f"env.sim.backend={backend}", "env.sim.num_threads=1"])
+        env = make_env(cfg=c.env, num_envs=N, seed=SEED)
+        env.curriculum.pin(LEVEL)
+        env.reset()
+        envs.append(env)
+    native, warp, _ = envs
+    try:
+        fr = warp.sim.world_field("geom_friction")[:, :, 0].double()
+        want = torch.tensor(np.stack([m.geom_friction[:, 0] for m in native.sim._models]))
+        assert fr.shape == (N, native.model.ngeom) and torch.allclose(fr, want, atol=1e-6)
+        assert len(set(fr[:, 0].tolist())) == N, "each world its own draw"
+        kp = warp.sim.world_field("actuator_gainprm")[:, :, 0].double()
+        assert torch.allclose(kp, torch.tensor(np.stack([m.actuator_gainprm[:, 0] for m in native.sim._models])),
+                              rtol=1e-6)
+        zero, gap, moved = torch.zeros(N, 26), 0.0, 0.0
+        for _ in range(150):  # contacts from step 20-40: the hands and feet slide on the walls
+            done = [e.step(zero)[2] for e in envs]
+            if bool(torch.stack(done).any()):
+                break
+            q = [e.sim.qpos.double() for e in envs]
+            gap, moved = max(gap, float((q[0] - q[1]).abs().max())), max(moved, float((q[0] - q[2]).abs().max()))
+        # measured: 0.024 rad between the backends with the draws, 0.68 between native with and without them
+        assert gap < 0.05 and gap < 0.1 * moved, (gap, moved)
+    finally:
+        for e in envs:
+            e.close()

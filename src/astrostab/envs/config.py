@@ -232,8 +232,8 @@ class RandomizationCfg:
 class DomainCfg:
     """Ours (the paper randomizes only the start state, Table 4): model error drawn per world at every reset,
     always from the model's defaults (never from an earlier draw). A range of (1, 1), or 0, is off: the run is
-    then bit for bit the run without it. Mass, centre of mass, friction and the PD terms need the `rollout`
-    backend; delay, noise and pushes run on both."""
+    then bit for bit the run without it. Mass and centre of mass need the `rollout` backend; the rest runs on
+    both."""
 
     mass_scale: tuple[float, float] = bounded((1.0, 1.0), 0.1, 10.0)
     """Every body's mass and inertia times one U[lo, hi] draw per world."""

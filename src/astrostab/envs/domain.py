@@ -43,9 +43,24 @@ def _width(r: tuple[float, float]) -> bool:
     return tuple(r) != (1.0, 1.0)
 
 
-def model_fields_drawn(cfg: DomainCfg) -> bool:
-    """Whether `cfg` draws any model field per world (which needs a backend with per-world models)."""
-    return any(_width(getattr(cfg, k)) for k in FIELD_SCALES) or cfg.com_offset_m > 0.0
+def world_field_names(cfg: DomainCfg) -> tuple[str, ...]:
+    """The MjModel fields `cfg` gives each world its own values of (what `DomainRandomizer.world_fields` writes)."""
+    names: list[str] = []
+    if _width(cfg.mass_scale):
+        names += ["body_mass", "body_inertia"]
+    if cfg.com_offset_m > 0.0:
+        names.append("body_ipos")
+    if _width(cfg.friction_scale):
+        names.append("geom_friction")
+    if _width(cfg.kp_scale) or _width(cfg.kd_scale):
+        names += ["actuator_gainprm", "actuator_biasprm"]
+    if _width(cfg.torque_limit_scale):
+        names.append("actuator_forcerange")
+    return tuple(names)
+
+
+NEEDS_CONSTANTS = ("body_mass", "body_inertia", "body_ipos")
+"""Fields after whose change MuJoCo's derived constants must follow (the warp backend does not do this yet)."""
 
 
 class DomainRandomizer:

@@ -26,7 +26,7 @@ from astrostab.envs import terminations as term
 from astrostab.envs.config import EnvCfg
 from astrostab.envs.core import BatchedEnv
 from astrostab.envs.curriculum import Curriculum, SuccessCohort
-from astrostab.envs.domain import DomainRandomizer, model_fields_drawn
+from astrostab.envs.domain import NEEDS_CONSTANTS, DomainRandomizer, world_field_names
 from astrostab.envs.observations import ACTOR_FRAME_DIM, CRITIC_FRAME_DIM, actor_frame, critic_frame
 from astrostab.envs.randomization import nominal_fallback, sample_starts
 from astrostab.envs.spec import MdpSpec
@@ -56,9 +56,11 @@ class AstroEnv(BatchedEnv):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ConfigError(f"num_envs must be an int >= 1, got {num_envs!r}")
         self.cfg = cfg
-        if model_fields_drawn(cfg.domain) and cfg.sim.backend != "rollout":
-            raise ConfigError(f"config key 'env.domain' randomizes model fields per world, which env.sim.backend="
-                              f"{cfg.sim.backend!r} does not yet do; use rollout (delay, noise and pushes run on both)")
+        world_fields = world_field_names(cfg.domain)
+        if cfg.sim.backend != "rollout" and set(world_fields) & set(NEEDS_CONSTANTS):
+            raise ConfigError(f"config key 'env.domain.mass_scale' or 'com_offset_m' randomizes mass per world, which "
+                              f"env.sim.backend={cfg.sim.backend!r} does not yet do (MuJoCo's derived constants per "
+                              "world); use rollout (friction, gains, torque limits, delay, noise, pushes run on both)")
         oc = cfg.observations
         self._init_core(num_envs, device, {"actor": (oc.actor_frames, ACTOR_FRAME_DIM),
                                            "critic": (oc.critic_frames, CRITIC_FRAME_DIM)})
@@ -66,7 +68,7 @@ class AstroEnv(BatchedEnv):
         self.seed = seed
         self.model = load_model(timestep_s=cfg.sim.timestep_s)
         self.index = resolve_index(self.model)
-        self.sim = make_sim(cfg.sim, self.model, self.index, num_envs, device)
+        self.sim = make_sim(cfg.sim, self.model, self.index, num_envs, device, world_fields=world_fields)
         self.dt = self.sim.dt
         self.max_episode_length = cfg.terminations.episode_length_steps
         self.generator = torch.Generator().manual_seed(seed)

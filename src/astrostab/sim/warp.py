@@ -17,6 +17,9 @@ import torch
 
 from astrostab.robot import RobotIndex
 
+WORLD_FIELDS = ("geom_friction", "actuator_gainprm", "actuator_biasprm", "actuator_forcerange")
+"""Model fields this backend gives each world its own values of: those that need no derived constant."""
+
 NCONMAX = 32
 """Contacts allocated per world: a braced robot makes at most ~10 (measured on level-21 brace episodes)."""
 NJMAX = 160
@@ -58,6 +61,7 @@ class WarpSim:
         substeps: int,
         nthread: int = 0,
         device: str = "cpu",
+        world_fields: tuple[str, ...] = (),
     ):
         if num_worlds < 1:
             raise ValueError(f"num_worlds must be >= 1, got {num_worlds}")
@@ -73,6 +77,14 @@ class WarpSim:
         sizes = {"nconmax": NCONMAX, "njmax": NJMAX}
         with wp.ScopedDevice(self.wp_device):
             self._m = mjw.put_model(model)
+            unsupported = set(world_fields) - set(WORLD_FIELDS)
+            if unsupported:
+                raise ValueError(f"the warp backend gives worlds their own {sorted(WORLD_FIELDS)} only, "
+                                 f"not {sorted(unsupported)} (they need MuJoCo's derived constants per world)")
+            for name in world_fields:  # a world axis before the graph is captured: written in place later
+                arr = getattr(self._m, name)
+                tiled = np.repeat(arr.numpy()[:1], num_worlds, axis=0)
+                setattr(self._m, name, wp.array(tiled, dtype=arr.dtype, device=self.wp_device))
             self._d = mjw.put_data(model, d, nworld=num_worlds, **sizes)
             self._probe_d = mjw.put_data(model, d, nworld=num_worlds, **sizes)  # sensors at candidate states
         t = wp.to_torch
@@ -151,10 +163,19 @@ class WarpSim:
         return out
 
     def set_world_fields(self, ids: np.ndarray, fields: dict[str, np.ndarray], recompute_constants: bool) -> None:
-        """Not yet: MuJoCo Warp takes per-world model fields as arrays with a world axis, not written here."""
-        raise NotImplementedError(
-            f"env.domain randomizes model fields {sorted(fields)} per world, which the warp backend does not yet "
-            "do; use env.sim.backend=rollout (action delay, observation noise and pushes run on both)")
+        """Write worlds `ids`' own values (k, ...) of fields given a world axis at construction (`world_fields`)."""
+        if recompute_constants:
+            raise ValueError("the warp backend does not recompute MuJoCo's derived constants per world")
+        i = torch.as_tensor(np.asarray(ids), dtype=torch.long, device=self.device)
+        for name, value in fields.items():
+            view = self._wp.to_torch(getattr(self._m, name))
+            if view.shape[0] != self.num_worlds:
+                raise ValueError(f"model field {name!r} has no world axis: pass it in world_fields at construction")
+            view[i] = torch.as_tensor(value, dtype=view.dtype, device=self.device).reshape(len(i), *view.shape[1:])
+
+    def world_field(self, name: str) -> torch.Tensor:
+        """A model field as the worlds see it ((N, ...) where it has a world axis), on the device."""
+        return self._wp.to_torch(getattr(self._m, name))
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """Every world's state, last sensors and solver warm start (copies on the CPU), to continue exactly."""
