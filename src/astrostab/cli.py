@@ -367,6 +367,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     """The perturbation suite: named model errors at the final level, the policy beside the do-nothing policy."""
     from astrostab.eval import robustness as rb
     from astrostab.eval.protocol import write_json
+    from astrostab.teacher.stage import _hms
     from astrostab.train.policy import load_policy
 
     _at_least(args.episodes, "--episodes")
@@ -405,11 +406,6 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     if args.sweep:
         print(f"wrote {rb.sweep_plot(result, Path(args.sweep))}")
     return 0
-
-
-def _hms(s: float) -> str:
-    s = round(s)
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:

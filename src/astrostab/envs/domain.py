@@ -20,14 +20,14 @@ from astrostab.envs.config import DomainCfg
 FIELD_SCALES = {
     "mass_scale": ("body_mass", "body_inertia"),
     "friction_scale": ("geom_friction",),
-    "kp_scale": ("kp",),
-    "kd_scale": ("kd",),
+    "kp_scale": ("actuator_gainprm", "actuator_biasprm"),
+    "kd_scale": ("actuator_gainprm", "actuator_biasprm"),  # written together with kp's
     "torque_limit_scale": ("actuator_forcerange",),
 }
-"""Config range -> the model fields its one draw per world scales."""
+"""Config range -> the MjModel fields its one draw per world scales (the torso's `body_ipos`: `com_offset_m`)."""
 
-NEEDS_SET_CONST = ("mass_scale", "com_offset_m")
-"""Draws after which MuJoCo's derived constants (subtree masses, inverse weights) are recomputed."""
+NEEDS_CONSTANTS = ("body_mass", "body_inertia", "body_ipos")
+"""Fields after whose change MuJoCo's derived constants (subtree masses, inverse weights) are recomputed."""
 
 NOISE_SLICES = {  # actor frame columns (envs/observations.actor_frame) of each noisy Table 1 component
     "noise_joint_pos_rad": slice(0, 26),
@@ -45,22 +45,10 @@ def _width(r: tuple[float, float]) -> bool:
 
 def world_field_names(cfg: DomainCfg) -> tuple[str, ...]:
     """The MjModel fields `cfg` gives each world its own values of (what `DomainRandomizer.world_fields` writes)."""
-    names: list[str] = []
-    if _width(cfg.mass_scale):
-        names += ["body_mass", "body_inertia"]
+    names = [f for key, fields in FIELD_SCALES.items() if _width(getattr(cfg, key)) for f in fields]
     if cfg.com_offset_m > 0.0:
         names.append("body_ipos")
-    if _width(cfg.friction_scale):
-        names.append("geom_friction")
-    if _width(cfg.kp_scale) or _width(cfg.kd_scale):
-        names += ["actuator_gainprm", "actuator_biasprm"]
-    if _width(cfg.torque_limit_scale):
-        names.append("actuator_forcerange")
-    return tuple(names)
-
-
-NEEDS_CONSTANTS = ("body_mass", "body_inertia", "body_ipos")
-"""Fields after whose change MuJoCo's derived constants must follow (the warp backend does not do this yet)."""
+    return tuple(dict.fromkeys(names))
 
 
 class DomainRandomizer:
@@ -159,8 +147,9 @@ class DomainRandomizer:
         return out
 
     def _write_fields(self, ids: torch.Tensor) -> None:
-        recompute = any(k in self.scaled for k in NEEDS_SET_CONST) or self.com
-        self.sim.set_world_fields(ids.numpy(), self.world_fields(ids), recompute_constants=recompute)
+        fields = self.world_fields(ids)
+        recompute = any(f in fields for f in NEEDS_CONSTANTS)
+        self.sim.set_world_fields(ids.numpy(), fields, recompute_constants=recompute)
 
     # ------------------------------------------------------------------ every step
     def delay(self, targets: torch.Tensor) -> torch.Tensor:
