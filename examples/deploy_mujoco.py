@@ -131,8 +131,10 @@ class Controller:
         self.filter, self.filter_init = float(a["filter"]), np.asarray(a["filter_init_rad"])
         self.frames, self.frame_dim = int(c["frames"]), int(c["frame_dim"])
         self.slices = {e["name"]: slice(*e["slice"]) for e in c["frame_layout"]}
-        if set(self.slices) != set(FRAME_NAMES):
-            raise ContractError(f"frame_layout names {sorted(self.slices)}, expected {sorted(FRAME_NAMES)}")
+        self.has_goal = "goal" in self.slices  # a task with a goal: its frames end with it (base frame)
+        if set(self.slices) - {"goal"} != set(FRAME_NAMES):
+            raise ContractError(f"frame_layout names {sorted(self.slices)}, expected {sorted(FRAME_NAMES)} "
+                                "(and 'goal' for a task with a goal)")
         ta = c["target_attitude"]
         self.target_mode = ta["mode"]
         if self.target_mode not in ("start", "fixed"):
@@ -142,6 +144,7 @@ class Controller:
         self.action = np.zeros(len(self.center))
         self.q_tar = self.filter_init.copy()
         self.target_quat = np.array([1.0, 0.0, 0.0, 0.0])
+        self.goal = np.zeros(3)
 
     def _check_joints(self, names: list[str]) -> None:
         """The contract's joint order must be the MJCF's: hinges after the free joint, one actuator each."""
@@ -152,8 +155,12 @@ class Controller:
         if m.nu != len(names) or list(m.actuator_trnid[:, 0]) != ids:
             raise ContractError(f"{self.contract['model']}: actuators do not follow joints.names")
 
-    def reset(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        """Start an episode at (qpos, qvel): its target attitude, a cleared history, the filter's initial q_tar."""
+    def reset(self, qpos: np.ndarray, qvel: np.ndarray, goal: np.ndarray | None = None) -> None:
+        """Start an episode at (qpos, qvel): its target attitude, a cleared history, the filter's initial q_tar;
+        a task with a goal also needs the episode's goal point (world frame, m)."""
+        if self.has_goal and goal is None:
+            raise ContractError("this policy's frames end with a goal: reset(qpos, qvel, goal) needs the goal point")
+        self.goal = np.zeros(3) if goal is None else np.asarray(goal, dtype=float)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         d.qpos[:], d.qvel[:] = qpos, qvel
@@ -176,6 +183,8 @@ class Controller:
         f[s["base_euler"]] = euler_zyx(q)
         f[s["last_action"]] = self.action
         f[s["q_diff"]] = -q_diff if q_diff[0] < 0 else q_diff
+        if self.has_goal:
+            f[s["goal"]] = quat_rotate_inverse(q, self.goal - d.qpos[0:3])
         return f.astype(np.float32)
 
     def targets(self) -> np.ndarray:
@@ -214,6 +223,7 @@ class Level:
     attitude_min_deg: float
     attitude_max_deg: float
     ang_vel_min_radps: float
+    goal_distance_m: float = 0.0  # a task with a goal: start-to-goal distance
 
 
 def level_of(contract: dict, level: int | str) -> Level:
@@ -250,6 +260,7 @@ class Judge:
         self.ang_vel_max = float(t["ang_vel_max_radps"])
         self.max_steps = int(t["episode_length_steps"])  # Table 8: episode length
         self.priority = tuple(t["end_priority"])
+        self.goal_radius = t["goal"]["success_radius_m"] if "goal" in t else None
         self.collision_geoms = np.array(
             [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in t["collision_geoms"]]
         )
@@ -261,8 +272,10 @@ class Judge:
         self.steps = self.calm_steps = 0
         self.window: deque[np.ndarray] = deque(maxlen=self.dwell)
 
-    def __call__(self, data: mujoco.MjData, target: np.ndarray, diverged: bool) -> str | None:
-        """The end reason of the step just taken (the first of end_priority that holds), None to go on."""
+    def __call__(self, data: mujoco.MjData, target: np.ndarray, diverged: bool,
+                 goal: np.ndarray | None = None) -> str | None:
+        """The end reason of the step just taken (the first of end_priority that holds), None to go on; a task
+        with a goal judges success at `goal` (world frame)."""
         lv = self.level
         q = base_quat(data)
         pos = np.array(data.qpos[0:3])
@@ -281,6 +294,10 @@ class Judge:
         calm = lin <= lv.lin_vel_min_mps and dtheta <= math.radians(lv.attitude_min_deg)  # eq. (1), Table 6
         if self.ang_judge == "instant":
             calm = calm and ang <= lv.ang_vel_min_radps
+        if self.goal_radius is not None:  # the task's goal: success only within its radius
+            if goal is None:
+                raise ContractError("this task has a goal: the judge needs the episode's goal point")
+            calm = calm and float(np.linalg.norm(np.asarray(goal) - pos)) <= self.goal_radius
         self.calm_steps = self.calm_steps + 1 if calm else 0
         ends = {
             "diverged": diverged,
@@ -294,9 +311,25 @@ class Judge:
         return next((r for r in self.priority if ends[r]), None)
 
 
-def sample_start(ctrl: Controller, level: Level, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """A start (qpos, qvel) of Table 4 around the `home` keyframe with Table 5's ranges, touching no wall."""
-    m, d, s = ctrl.model, ctrl.data, ctrl.contract["task"]["start"]
+def place_goal(task: dict, qpos: np.ndarray, home: np.ndarray, level: Level, rng: np.random.Generator) -> np.ndarray:
+    """The contract's task.goal.placement: move the start along x (in place) and return the goal point."""
+    g, s = task["goal"], task["start"]
+    d = level.goal_distance_m
+    sign = 1.0 if rng.integers(2) else -1.0
+    spread = max(abs(s["base_pos_x_m"][0]), abs(s["base_pos_x_m"][1]), 1e-9)
+    shrink = min(1.0, max(0.0, (g["x_limit_m"] - d / 2) / spread))
+    qpos[0] = home[0] - sign * d / 2 + (qpos[0] - home[0]) * shrink
+    goal = home[0:3].copy()
+    goal[0] = qpos[0] + sign * d
+    return goal
+
+
+def sample_start(ctrl: Controller, level: Level, rng: np.random.Generator
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """A start (qpos, qvel) of Table 4 around the `home` keyframe with Table 5's ranges, touching no wall, and
+    its goal point (None for a task without one)."""
+    task = ctrl.contract["task"]
+    m, d, s = ctrl.model, ctrl.data, task["start"]
     home = np.array(m.key(ctrl.contract["model_keyframe"]).qpos)
     lower, upper = ctrl.lower, ctrl.upper
     for attempt in range(int(s["max_resample"]) + 1):
@@ -313,14 +346,15 @@ def sample_start(ctrl: Controller, level: Level, rng: np.random.Generator) -> tu
         qvel[0:3] = rng.uniform(-v, v)
         w = s["ang_vel_radps"]  # Table 4: angular velocity (base frame)
         qvel[3:6] = rng.uniform(-w, w, size=3)
+        goal = place_goal(task, qpos, home, level, rng) if "goal" in task else None
         mujoco.mj_resetData(m, d)
         d.qpos[:], d.qvel[:] = qpos, qvel
         mujoco.mj_forward(m, d)
         if not _robot_touches_world(m, d):
-            return qpos, qvel
+            return qpos, qvel, goal
         if attempt == int(s["max_resample"]):  # Section 3.1 only asks for no contact: upright at mid-range
             qpos[3:] = home[3:]
-    return qpos, qvel
+    return qpos, qvel, goal
 
 
 @dataclass
@@ -332,10 +366,12 @@ class Episode:
 
 
 def run_episode(
-    ctrl: Controller, qpos0: np.ndarray, qvel0: np.ndarray, steps: int, judge: Judge | None = None
+    ctrl: Controller, qpos0: np.ndarray, qvel0: np.ndarray, steps: int, judge: Judge | None = None,
+    goal: np.ndarray | None = None,
 ) -> Episode:
-    """Run the policy closed loop from (qpos0, qvel0) for up to `steps` policy steps (or until `judge` ends it)."""
-    ctrl.reset(qpos0, qvel0)
+    """Run the policy closed loop from (qpos0, qvel0) (toward `goal`, for a task with one) for up to `steps`
+    policy steps (or until `judge` ends it)."""
+    ctrl.reset(qpos0, qvel0, goal)
     if judge is not None:
         judge.reset()
     out, reason = [], None
@@ -344,7 +380,7 @@ def run_episode(
         diverged = ctrl.step(q_tar)
         out.append(q_tar)
         if judge is not None:
-            reason = judge(ctrl.data, ctrl.target_quat, diverged)
+            reason = judge(ctrl.data, ctrl.target_quat, diverged, ctrl.goal)
             if reason is not None:
                 break
     return Episode(np.array(out).reshape(-1, len(ctrl.center)), reason)
@@ -356,8 +392,8 @@ def evaluate(ctrl: Controller, level: Level, episodes: int, seed: int) -> Counte
     judge = Judge(ctrl.contract, ctrl.model, level)
     reasons: Counter = Counter()
     for _ in range(episodes):
-        qpos, qvel = sample_start(ctrl, level, rng)
-        reasons[run_episode(ctrl, qpos, qvel, judge.max_steps, judge).reason] += 1
+        qpos, qvel, goal = sample_start(ctrl, level, rng)
+        reasons[run_episode(ctrl, qpos, qvel, judge.max_steps, judge, goal).reason] += 1
     return reasons
 
 

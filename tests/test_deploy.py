@@ -241,7 +241,8 @@ def test_start_sampler_follows_table_4_and_5(exports):
     rng = np.random.default_rng(0)
     home = np.array(ctrl.model.key(HOME_KEY).qpos)
     for _ in range(20):
-        qpos, qvel = dm.sample_start(ctrl, level, rng)
+        qpos, qvel, goal = dm.sample_start(ctrl, level, rng)
+        assert goal is None  # stabilize has no goal
         offset = qpos[0:3] - home[0:3]
         assert -1.0 <= offset[0] <= 1.0 and np.all((offset[1:] >= -0.1) & (offset[1:] <= 0.05))
         assert np.all(np.abs(qvel[0:3]) <= np.array(level.lin_vel_range_mps)) and np.all(np.abs(qvel[3:6]) <= 0.05)

@@ -71,6 +71,8 @@ FONT_FRACTION = 1 / 24
 
 MIN_FONT_PX = 10
 """Smallest overlay text size, for thumbnails (TensorBoard's 320 x 240 training videos)."""
+GOAL_RGBA = np.array([0.1, 0.9, 0.3, 0.35], dtype=np.float32)
+"""The goal sphere of a task with a goal: translucent green, the success radius."""
 
 OVERLAY_ALPHA = 170
 """Opacity (0-255) of the overlay's dark box: the text reads, and a contact under it still shows."""
@@ -226,9 +228,10 @@ class FrameMaker:
         self._kv = -self.model.actuator_biasprm[:, 2].copy()
 
     def render(self, qpos: np.ndarray, lines: list[str], qvel: np.ndarray | None = None,
-               actuator_force: np.ndarray | None = None) -> np.ndarray:
+               actuator_force: np.ndarray | None = None, goal: np.ndarray | None = None) -> np.ndarray:
         """A frame at positions `qpos`; the contact forces drawn are those at velocities `qvel` (default still)
-        under actuator forces `actuator_force` (default none: every servo's target is its joint's position)."""
+        under actuator forces `actuator_force` (default none: every servo's target is its joint's position);
+        `goal` (world frame) is drawn as a translucent sphere of the success radius."""
         self.data.qpos[:] = qpos
         self.data.qvel[:] = 0.0 if qvel is None else qvel
         q = self.data.qpos[self._act_qpos]
@@ -240,10 +243,21 @@ class FrameMaker:
         if self.follow:
             self.camera = follow_camera(self.model, float(self.data.subtree_com[self.torso][0]), self.aspect)
         self.renderer.update_scene(self.data, camera=self.camera, scene_option=self.option)
+        if goal is not None:
+            self._add_goal(goal)
         frame = self.renderer.render()
         if self.contacts:
             frame = draw_contacts(frame, self.gl_camera(), contact_pairs(self.model, self.data))
         return overlay(frame, lines) if lines else frame
+
+    def _add_goal(self, goal: np.ndarray) -> None:
+        scn = self.renderer.scene
+        if scn.ngeom >= scn.maxgeom:
+            return
+        radius = float(self.env.cfg.goal.radius_m)
+        mujoco.mjv_initGeom(scn.geoms[scn.ngeom], int(mujoco.mjtGeom.mjGEOM_SPHERE), np.array([radius, 0.0, 0.0]),
+                            np.asarray(goal, dtype=np.float64), np.eye(3).ravel(), GOAL_RGBA)
+        scn.ngeom += 1
 
     def gl_camera(self) -> mujoco.MjvGLCamera:
         """The OpenGL camera of the last rendered frame, as mjr_render uses it (the two eyes averaged)."""

@@ -50,6 +50,9 @@ class ObservationCfg:
     """Frames in the actor's observation (Table 8: 15)."""
     critic_frames: int = bounded(3, 1, 64)
     """Frames in the critic's observation (Table 8: 3)."""
+    goal: bool = False
+    """Ours: each frame ends with the goal relative to the base (3 rows; actor 91, critic 102). A task with a
+    goal (`traverse`) sets it, and the env refuses a config that disagrees with its task's MDP."""
 
 
 @dataclass
@@ -184,6 +187,12 @@ class CurriculumCfg:
     `min_success_rate` alone, for policies whose path to success costs orientation reward on the way (a brace)."""
     start_level: int = bounded(1, 1)
     """Curriculum level of the first episodes (1 = Algorithm 1)."""
+    goal_distance_init_m: float = bounded(0.0, 0.0, 3.0)
+    """Ours, read only by tasks with a goal (`traverse`): start-to-goal distance at level 1."""
+    goal_distance_max_m: float = bounded(2.5, 0.0, 3.0)
+    """Ours: its maximum (the traverse issue's 2.5 m at the final level)."""
+    goal_distance_step_m: float = bounded(0.125, 0.0)
+    """Ours: its growth per level, in the manner of Table 5 (0 to 2.5 m over the 20 steps to level 21)."""
 
     def check(self, prefix: str) -> None:
         pairs = [
@@ -192,6 +201,9 @@ class CurriculumCfg:
             ("lin_vel_threshold_min_mps", "lin_vel_threshold_init_mps", 1),
             ("attitude_threshold_min_deg", "attitude_threshold_init_deg", 1),
         ]
+        if self.goal_distance_init_m > self.goal_distance_max_m:
+            raise ConfigError(f"config key '{prefix}.goal_distance_init_m' must not exceed "
+                              f"'{prefix}.goal_distance_max_m'")
         for lo_key, hi_key, _ in pairs:
             lo, hi = getattr(self, lo_key), getattr(self, hi_key)
             if any(a > b for a, b in zip(lo, hi, strict=True)):
@@ -273,6 +285,22 @@ class DomainCfg:
 
 
 @dataclass
+class GoalCfg:
+    """Ours, read only by tasks whose MDP declares a goal (`traverse`): a point on the capsule's long axis (x),
+    the level's distance (env.curriculum.goal_distance_*) from the start, in a random direction along x."""
+
+    x_limit_m: float = bounded(1.5, 0.0, 1.9)
+    """Start and goal lie within +-x of the capsule's centre: the start is centred opposite the goal and keeps
+    Table 4's x spread only as far as this allows."""
+    radius_m: float = bounded(0.15, 0.0, open_lo=True)
+    """Success also needs the base within this distance of the goal."""
+    cruise_mps: float = bounded(0.3, 0.0, 1.0)
+    """The approach speed that the `lin_vel_exp` row tracks far from the goal (below the final v_max of 1 m/s)."""
+    approach_gain_per_s: float = bounded(0.6, 0.0)
+    """Near the goal the tracked speed is this times the distance, so it falls to 0 at the goal."""
+
+
+@dataclass
 class EnvCfg:
     """The complete environment config of a task (its MDP terms and target: the task's folder)."""
 
@@ -285,6 +313,7 @@ class EnvCfg:
     curriculum: CurriculumCfg = field(default_factory=CurriculumCfg)
     randomization: RandomizationCfg = field(default_factory=RandomizationCfg)
     domain: DomainCfg = field(default_factory=DomainCfg)
+    goal: GoalCfg = field(default_factory=GoalCfg)
     compile_mdp: bool = False
     """Compile the step's MDP maths with TorchInductor (ours; needs a C++ compiler, 15-30 s at start,
     cached on disk). Same maths as eager to float32 rounding, not bitwise; see env/fused.py."""

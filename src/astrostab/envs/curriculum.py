@@ -31,6 +31,7 @@ class LevelParams:
     attitude_min_deg: float  # success theta_min
     attitude_max_deg: float  # failure theta_max
     ang_vel_min_radps: float  # success w_min (ours)
+    goal_distance_m: float = 0.0  # start-to-goal distance (ours; tasks with a goal)
 
     @property
     def attitude_min_rad(self) -> float:
@@ -49,8 +50,9 @@ def _steps_to_limit(start, limit, step) -> int:
     return int(np.max(np.ceil(gap / step - 1e-9)))
 
 
-def final_level(cfg: CurriculumCfg, ang_vel_min_radps: float = 0.1) -> int:
-    """C: the first level at which every Table 5 range is at max and every Table 6 threshold at min."""
+def final_level(cfg: CurriculumCfg, ang_vel_min_radps: float = 0.1, goal: bool = False) -> int:
+    """C: the first level at which every Table 5 range is at max and every Table 6 threshold at min (and, for a
+    task with a goal, the goal distance at its max)."""
     steps = [
         _steps_to_limit(cfg.ang_vel_threshold_init_radps, ang_vel_min_radps, cfg.ang_vel_threshold_step_radps),
         _steps_to_limit(cfg.lin_vel_range_init_mps, cfg.lin_vel_range_max_mps, cfg.lin_vel_range_step_mps),
@@ -69,6 +71,8 @@ def final_level(cfg: CurriculumCfg, ang_vel_min_radps: float = 0.1) -> int:
                 cfg.attitude_threshold_step_deg[i],
             )
         )
+    if goal:
+        steps.append(_steps_to_limit(cfg.goal_distance_init_m, cfg.goal_distance_max_m, cfg.goal_distance_step_m))
     return 1 + max(steps)
 
 
@@ -86,17 +90,19 @@ def level_params(cfg: CurriculumCfg, level: int, ang_vel_min_radps: float = 0.1)
         np.subtract(cfg.attitude_threshold_init_deg, np.multiply(k, cfg.attitude_threshold_step_deg)),
         cfg.attitude_threshold_min_deg,
     )
+    d = min(cfg.goal_distance_init_m + k * cfg.goal_distance_step_m, cfg.goal_distance_max_m)
     r = lambda a: tuple(round(float(x), 10) for x in a)  # noqa: E731  (drop float noise of the sums)
-    return LevelParams(level, r(lin), r(eul), *r(v[:1]), *r(v[1:]), *r(th[:1]), *r(th[1:]), *r([w]))
+    return LevelParams(level, r(lin), r(eul), *r(v[:1]), *r(v[1:]), *r(th[:1]), *r(th[1:]), *r([w]), *r([d]))
 
 
 class Curriculum:
     """Level state of Algorithm 1; `record()` episodes, `maybe_advance()` once per env step."""
 
-    def __init__(self, cfg: CurriculumCfg, reward_scales: tuple[float, float], ang_vel_min_radps: float = 0.1):
+    def __init__(self, cfg: CurriculumCfg, reward_scales: tuple[float, float], ang_vel_min_radps: float = 0.1,
+                 goal: bool = False):
         self.cfg = cfg
         self.ang_vel_min_radps = ang_vel_min_radps  # final-level w_min (terminations.ang_vel_min_radps)
-        self.max_level = final_level(cfg, ang_vel_min_radps)
+        self.max_level = final_level(cfg, ang_vel_min_radps, goal)
         self.reward_scales = reward_scales  # effective per-step scales mu of [lin-vel, orientation]
         self.level = min(cfg.start_level, self.max_level)
         self.max_level_reached = self.level

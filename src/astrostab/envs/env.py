@@ -27,8 +27,8 @@ from astrostab.envs.config import EnvCfg
 from astrostab.envs.core import BatchedEnv
 from astrostab.envs.curriculum import Curriculum, SuccessCohort
 from astrostab.envs.domain import NEEDS_CONSTANTS, DomainRandomizer, world_field_names
-from astrostab.envs.observations import ACTOR_FRAME_DIM, CRITIC_FRAME_DIM, actor_frame, critic_frame
-from astrostab.envs.randomization import nominal_fallback, sample_starts
+from astrostab.envs.observations import actor_frame, critic_frame, frame_dims
+from astrostab.envs.randomization import nominal_fallback, place_goals, sample_starts
 from astrostab.envs.spec import MdpSpec
 from astrostab.envs.state import SensorIndex, allocate, derive
 from astrostab.robot import CAPSULE_INTERIOR_M, NUM_JOINTS, load_model, nominal_qpos, posture_targets, resolve_index
@@ -62,8 +62,15 @@ class AstroEnv(BatchedEnv):
                               f"env.sim.backend={cfg.sim.backend!r} does not yet do (MuJoCo's derived constants per "
                               "world); use rollout (friction, gains, torque limits, delay, noise, pushes run on both)")
         oc = cfg.observations
-        self._init_core(num_envs, device, {"actor": (oc.actor_frames, ACTOR_FRAME_DIM),
-                                           "critic": (oc.critic_frames, CRITIC_FRAME_DIM)})
+        if oc.goal != mdp.goal:
+            raise ConfigError(f"config key 'env.observations.goal' is {oc.goal}, but this task's MDP "
+                              f"{'has' if mdp.goal else 'has no'} goal")
+        if mdp.goal and cfg.curriculum.goal_distance_max_m / 2 > cfg.goal.x_limit_m:
+            raise ConfigError(f"config key 'env.curriculum.goal_distance_max_m' = {cfg.curriculum.goal_distance_max_m} "
+                              f"does not fit within +-env.goal.x_limit_m = {cfg.goal.x_limit_m} of the centre")
+        self.frame_dims = frame_dims(mdp.goal)  # (actor, critic) rows of one frame
+        self._init_core(num_envs, device, {"actor": (oc.actor_frames, self.frame_dims[0]),
+                                           "critic": (oc.critic_frames, self.frame_dims[1])})
         self.num_actions = NUM_JOINTS
         self.seed = seed
         self.model = load_model(timestep_s=cfg.sim.timestep_s)
@@ -74,7 +81,8 @@ class AstroEnv(BatchedEnv):
         self.generator = torch.Generator().manual_seed(seed)
         self._build_constants()
         self.state = allocate(num_envs, NUM_JOINTS, torch.tensor(mdp.target.quat_wxyz), device)
-        self.curriculum = Curriculum(cfg.curriculum, self._curriculum_scales(), cfg.terminations.ang_vel_min_radps)
+        self.curriculum = Curriculum(cfg.curriculum, self._curriculum_scales(), cfg.terminations.ang_vel_min_radps,
+                                     goal=mdp.goal)
         self._build_buffers()
         self.domain = DomainRandomizer(cfg.domain, self.sim, self.model, int(self.model.jnt_bodyid[0]), num_envs,
                                        self.dt, seed, device)
@@ -202,7 +210,8 @@ class AstroEnv(BatchedEnv):
         if self._fused and ids.numel() < self.num_envs:  # a fused call beats an eager gather of the reset rows
             self._step_derive()
         else:
-            derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index, ids)
+            derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index, ids,
+                   goal=self.mdp.goal)
 
     def _after_step(self, log: dict) -> None:
         if self.success_history:
@@ -213,7 +222,7 @@ class AstroEnv(BatchedEnv):
 
     # ------------------------------------------------------------------ step parts
     def _derive_all(self) -> None:
-        derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index)
+        derive(self.state, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index, goal=self.mdp.goal)
 
     def _evaluate(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Count the step, resolve terminations, add up rewards: time_outs and dones (N,)."""
@@ -330,10 +339,13 @@ class AstroEnv(BatchedEnv):
         """The last observation and base state of the envs `ids` that just ended, before their reset."""
         actor_frame(self.state, self._actor_frame, self.joint_nominal)
         critic_frame(self.state, self._actor_frame, self._critic_frame)
-        actor = torch.cat([self.actor_stack.current[ids, ACTOR_FRAME_DIM:], self._actor_frame[ids]], dim=-1)
-        critic = torch.cat([self.critic_stack.current[ids, CRITIC_FRAME_DIM:], self._critic_frame[ids]], dim=-1)
+        a_dim, c_dim = self.frame_dims
+        actor = torch.cat([self.actor_stack.current[ids, a_dim:], self._actor_frame[ids]], dim=-1)
+        critic = torch.cat([self.critic_stack.current[ids, c_dim:], self._critic_frame[ids]], dim=-1)
         s = self.state
         names = ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "joint_pos")
+        if self.mdp.goal:
+            names = (*names, "goal_pos")
         return {
             "final_obs": {"actor": actor, "critic": critic},
             "final_state": {name: getattr(s, name)[ids].clone() for name in names},
@@ -365,10 +377,12 @@ class AstroEnv(BatchedEnv):
             q, v, sn = self._held_starts
             qpos, qvel, sens = q[ids_np], v[ids_np], sn[ids_np]
         else:
-            qpos, qvel, sens = self._sample_contact_free(len(ids_np))
+            qpos, qvel, sens, goal = self._sample_contact_free(len(ids_np))
         self.sim.set_state(ids_np, qpos.numpy(), qvel.numpy(), sens)
         self.cohort.started(ids)
         s = self.state
+        if self.mdp.goal:
+            s.goal_pos[ids] = goal.to(self.device, torch.float32)
         quat = qpos[:, 3:7].to(self.device, torch.float32)  # the sampler's starts are on the CPU
         self.start_quat[ids] = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True)
         if self._target_from_start:  # hold the attitude the episode starts in
@@ -389,6 +403,8 @@ class AstroEnv(BatchedEnv):
         if qpos is None:
             self._held_starts = None
             return
+        if self.mdp.goal:
+            raise ValueError("hold_starts: a task with a goal draws each goal with its start; held starts have none")
         if qpos.shape != (self.num_envs, self.index.nq) or qvel is None or qvel.shape != (self.num_envs, self.index.nv):
             raise ValueError(f"hold_starts: need qpos ({self.num_envs}, {self.index.nq}) and qvel "
                              f"({self.num_envs}, {self.index.nv}), got {tuple(qpos.shape)} and "
@@ -396,12 +412,14 @@ class AstroEnv(BatchedEnv):
         q, v = qpos.to(torch.float64).clone(), qvel.to(torch.float64).clone()
         self._held_starts = (q, v, self._probe(q, v))
 
-    def _sample_contact_free(self, k: int) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
-        """Sample k starts; also return the sensors at the accepted starts (k, nsensordata)."""
+    def _sample_contact_free(self, k: int) -> tuple[torch.Tensor, torch.Tensor, np.ndarray, torch.Tensor | None]:
+        """Sample k starts; also return the sensors at the accepted starts (k, nsensordata) and, for a task with
+        a goal, each start's goal point (k, 3), world frame."""
         rc = self.cfg.randomization
         qpos, qvel, _ = sample_starts(
             self.generator, k, self.nominal_qpos, self.joint_lower, self.joint_upper, rc, self.curriculum.params
         )
+        goal = self._place_goals(qpos)
         for attempt in range(rc.max_resample + 2):
             sens = self._probe(qpos, qvel)
             touching = torch.from_numpy(sens[:, self.index.robot_wall] > 0)
@@ -415,8 +433,18 @@ class AstroEnv(BatchedEnv):
                 self.generator, len(bad), self.nominal_qpos, self.joint_lower, self.joint_upper, rc,
                 self.curriculum.params,
             )
+            new_goal = self._place_goals(new_qpos)
             qpos[bad], qvel[bad] = new_qpos, new_qvel
-        return qpos, qvel, sens
+            if goal is not None:
+                goal[bad] = new_goal
+        return qpos, qvel, sens, goal
+
+    def _place_goals(self, qpos: torch.Tensor) -> torch.Tensor | None:
+        """For a task with a goal: move the starts along x for the level's goal distance, return the goals."""
+        if not self.mdp.goal:
+            return None
+        return place_goals(self.generator, qpos, self.nominal_qpos, self.curriculum.params.goal_distance_m,
+                           self.cfg.goal.x_limit_m, self.cfg.randomization.base_pos_x_m)
 
     def _probe(self, qpos: torch.Tensor, qvel: torch.Tensor) -> np.ndarray:
         states = np.zeros((qpos.shape[0], self.index.nstate))
@@ -464,6 +492,7 @@ class AstroEnv(BatchedEnv):
             "episode_sum_terms": list(self.reward_names),
             "targets": self._targets_buf.clone(),
             "target_quat": self.state.target_quat.clone(),
+            "goal_pos": self.state.goal_pos.clone(),
             **self.domain.state_dict(),
         }
 
@@ -489,8 +518,10 @@ class AstroEnv(BatchedEnv):
         self._targets_buf.copy_(state["targets"])
         if "target_quat" in state:  # absent in checkpoints of older runs, whose target was the fixed one
             st.target_quat.copy_(state["target_quat"])
+        if "goal_pos" in state:  # absent in checkpoints of runs before goals
+            st.goal_pos.copy_(state["goal_pos"])
         self.domain.load_state_dict(state)
-        derive(st, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index)
+        derive(st, self.sim.qpos, self.sim.qvel, self.sim.sensordata, self.sensor_index, goal=self.mdp.goal)
 
     def _load_episode_sums(self, state: dict) -> None:
         """Episode sums by term name: rows of terms added since are 0, rows of retired terms are dropped."""

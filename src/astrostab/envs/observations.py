@@ -1,4 +1,7 @@
-"""Table 1 observation frames and the frame stacks of Table 8 (actor 15 x 88, critic 3 x 99)."""
+"""Table 1 observation frames and the frame stacks of Table 8 (actor 15 x 88, critic 3 x 99).
+
+A task with a goal (MdpSpec.goal) appends the goal in the base frame to the actor's 88 (91), and the critic's
+privileged rows follow the actor's (102)."""
 
 from __future__ import annotations
 
@@ -9,6 +12,14 @@ from astrostab.envs.state import MdpState
 
 ACTOR_FRAME_DIM = 88
 CRITIC_FRAME_DIM = 99
+GOAL_DIM = 3
+"""goal - base position in the base frame (m), after Table 1's rows, for tasks with a goal."""
+
+
+def frame_dims(goal: bool = False) -> tuple[int, int]:
+    """(actor, critic) frame sizes: Table 1's 88 and 99, plus the goal's 3 rows each for a task with a goal."""
+    extra = GOAL_DIM if goal else 0
+    return ACTOR_FRAME_DIM + extra, CRITIC_FRAME_DIM + extra
 
 
 def relative_orientation(s: MdpState) -> torch.Tensor:
@@ -18,22 +29,25 @@ def relative_orientation(s: MdpState) -> torch.Tensor:
 
 
 def actor_frame(s: MdpState, out: torch.Tensor, nominal_joint_pos: torch.Tensor) -> torch.Tensor:
-    """Write one actor frame (N, 88) into `out` in Table 1 order."""
+    """Write one actor frame (N, 88) into `out` in Table 1 order; a wider `out` (91) also gets the goal."""
     torch.sub(s.joint_pos, nominal_joint_pos, out=out[:, 0:26])  # joint position (from nominal), 26
     out[:, 26:52] = s.joint_vel  # joint velocity, 26
     out[:, 52:55] = s.base_ang_vel  # base angular velocity, 3
     out[:, 55:58] = quat_to_euler_xyz(s.base_quat)  # base Euler angles, 3
     out[:, 58:84] = s.actions  # last action (the one just applied), 26
     out[:, 84:88] = relative_orientation(s)  # relative orientation q_diff, 4
+    if out.shape[1] > ACTOR_FRAME_DIM:
+        out[:, 88:91] = s.goal_b  # ours: the goal relative to the base, base frame, 3
     return out
 
 
 def critic_frame(s: MdpState, actor: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
-    """Write one critic frame (N, 99): the actor frame plus privileged rows of Table 1."""
-    out[:, 0:88] = actor  # the actor's 88
-    out[:, 88:91] = s.base_lin_vel  # base linear velocity, 3
-    out[:, 91:95] = s.limb_contact  # limb contact detection, 4
-    out[:, 95:99] = s.target_quat  # target orientation, 4
+    """Write one critic frame (N, 99, or 102 with a goal): the actor frame plus privileged rows of Table 1."""
+    a = actor.shape[1]
+    out[:, 0:a] = actor  # the actor's 88 (91)
+    out[:, a : a + 3] = s.base_lin_vel  # base linear velocity, 3
+    out[:, a + 3 : a + 7] = s.limb_contact  # limb contact detection, 4
+    out[:, a + 7 : a + 11] = s.target_quat  # target orientation, 4
     return out
 
 

@@ -75,3 +75,23 @@ def nominal_fallback(qpos: torch.Tensor, nominal_qpos: torch.Tensor) -> torch.Te
     out[:, 3:] = nominal_qpos[3:].to(qpos.dtype)
     return out
 
+
+
+def place_goals(gen: torch.Generator, qpos: torch.Tensor, nominal_qpos: torch.Tensor, distance_m: float,
+                x_limit_m: float, base_pos_x_m: tuple[float, float]) -> torch.Tensor:
+    """Goals `distance_m` along x from the starts, in a random direction; returns them (k, 3), float64.
+
+    The starts `qpos` (k, nq) move in place: centred opposite the goal, with Table 4's x spread shrunk so that
+    start and goal stay within +-x_limit_m of the capsule's centre. The goal is on the capsule's long axis at
+    the nominal base height and width (the base's y, z start offsets of Table 4 stay with the start).
+    """
+    k = qpos.shape[0]
+    sign = torch.randint(0, 2, (k,), generator=gen).to(torch.float64).mul_(2.0).sub_(1.0)
+    spread = max(abs(base_pos_x_m[0]), abs(base_pos_x_m[1]), 1e-9)
+    shrink = min(1.0, max(0.0, (x_limit_m - distance_m / 2) / spread))
+    x0 = float(nominal_qpos[0])
+    offset = (qpos[:, 0] - x0) * shrink
+    qpos[:, 0] = x0 - sign * (distance_m / 2) + offset
+    goal = nominal_qpos[:3].to(torch.float64).expand(k, 3).clone()
+    goal[:, 0] = qpos[:, 0] + sign * distance_m
+    return goal

@@ -15,6 +15,14 @@ def lin_vel_exp(s: MdpState, rate: float) -> torch.Tensor:
     return torch.exp(-rate * s.lin_speed)
 
 
+def approach_vel_exp(s: MdpState, rate: float, cruise_mps: float, gain_per_s: float) -> torch.Tensor:
+    """Track the approach velocity toward the goal: exp(-rate ||v^b - v*||), v* along the goal direction at
+    min(cruise, gain * distance), so 0 at the goal (ours: `lin_vel_exp` with a moving command, tasks with a goal)."""
+    speed = torch.clamp(s.goal_dist * gain_per_s, max=cruise_mps)
+    command = s.goal_b * (speed / s.goal_dist.clamp_min(1e-6)).unsqueeze(-1)
+    return torch.exp(-rate * torch.linalg.vector_norm(s.base_lin_vel - command, dim=-1))
+
+
 def ang_vel_exp(s: MdpState, rate: float) -> torch.Tensor:
     """Reward a non-spinning base: exp(-3.5 ||w^b||_2) (Table 2 "Ang. vel. tracking")."""
     return torch.exp(-rate * s.ang_speed)

@@ -59,6 +59,9 @@ class MdpSpec:
     rewards: tuple[RewardTerm, ...]
     terminations: tuple[DoneTerm, ...]
     calm: RewardTerm  # a (N,) bool kernel with its params; `name` is only a label
+    goal: bool = False
+    """Each episode draws a goal point (env.goal, the curriculum's goal distance) and both frames end with it,
+    relative to the base in the base frame (3 more rows each)."""
 
     def __post_init__(self) -> None:
         names = [t.name for t in self.rewards]

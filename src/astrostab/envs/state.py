@@ -36,12 +36,15 @@ class MdpState:
     attitude_error: torch.Tensor  # (N,) rad, eq. (1) dtheta
     lin_speed: torch.Tensor  # (N,) m/s
     ang_speed: torch.Tensor  # (N,) rad/s
+    goal_pos: torch.Tensor  # (N, 3) m, world frame: the episode's goal point (tasks with a goal; else 0)
+    goal_b: torch.Tensor  # (N, 3) m, goal - base position in the base frame
+    goal_dist: torch.Tensor  # (N,) m, ||goal - base position||
 
     def sanitize_(self, bad: torch.Tensor) -> None:
         """Zero every quantity of envs flagged `bad` (N,) so diverged worlds cannot poison rewards."""
         keep = ~bad
         for f in fields(self):
-            if f.name == "target_quat":
+            if f.name in ("target_quat", "goal_pos"):  # per-episode givens, not derived
                 continue
             t = getattr(self, f.name)
             if t.dtype == torch.bool:
@@ -99,14 +102,16 @@ def derive(
     sensordata: torch.Tensor,
     index: SensorIndex,
     ids: torch.Tensor | None = None,
+    goal: bool = False,
 ) -> None:
-    """Fill `s` in place from the simulator's arrays, for all envs or only rows `ids`.
+    """Fill `s` in place from the simulator's arrays, for all envs or only rows `ids`; `goal`: also the goal's
+    place relative to the base (tasks with a goal; the others skip its cost).
 
     Base kinematics come from qpos/qvel (exact at the end of the step); contacts and torques
     from the sensors of the last substep.
     """
     if ids is None:
-        _derive_all(s, qpos, qvel, sensordata, index)
+        _derive_all(s, qpos, qvel, sensordata, index, goal)
         return
     qpos, qvel, sensordata = qpos[ids].float(), qvel[ids].float(), sensordata[ids].float()
     quat = qpos[:, 3:7]
@@ -131,11 +136,15 @@ def derive(
         "lin_speed": torch.linalg.vector_norm(lin_vel, dim=-1),
         "ang_speed": torch.linalg.vector_norm(ang_vel, dim=-1),
     }
+    if goal:
+        values["goal_b"] = quat_rotate_inverse(quat, s.goal_pos[ids] - values["base_pos"])
+        values["goal_dist"] = torch.linalg.vector_norm(values["goal_b"], dim=-1)
     for name, value in values.items():
         getattr(s, name)[ids] = value
 
 
-def _derive_all(s: MdpState, qpos: torch.Tensor, qvel: torch.Tensor, sensordata: torch.Tensor, index: SensorIndex):
+def _derive_all(s: MdpState, qpos: torch.Tensor, qvel: torch.Tensor, sensordata: torch.Tensor, index: SensorIndex,
+                goal: bool = False):
     """`derive` for every env: the same float32 arithmetic, written straight into the state's tensors.
 
     The step path's version: converting only the columns it reads and writing with `out=` saves a third of
@@ -159,6 +168,9 @@ def _derive_all(s: MdpState, qpos: torch.Tensor, qvel: torch.Tensor, sensordata:
     s.attitude_error.copy_(quat_angle_diff(quat, s.target_quat))
     torch.linalg.vector_norm(s.base_lin_vel, dim=-1, out=s.lin_speed)
     torch.linalg.vector_norm(s.base_ang_vel, dim=-1, out=s.ang_speed)
+    if goal:
+        s.goal_b.copy_(quat_rotate_inverse(quat, s.goal_pos - s.base_pos))
+        torch.linalg.vector_norm(s.goal_b, dim=-1, out=s.goal_dist)
 
 
 def allocate(num_envs: int, num_joints: int, target_quat: torch.Tensor, device: str) -> MdpState:
@@ -188,4 +200,7 @@ def allocate(num_envs: int, num_joints: int, target_quat: torch.Tensor, device: 
         attitude_error=z(),
         lin_speed=z(),
         ang_speed=z(),
+        goal_pos=z(3),
+        goal_b=z(3),
+        goal_dist=z(),
     )

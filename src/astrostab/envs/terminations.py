@@ -37,6 +37,11 @@ def calm(s: MdpState, lin_vel_min_mps: float, attitude_min_rad: float) -> torch.
     return (s.lin_speed <= lin_vel_min_mps) & (s.attitude_error <= attitude_min_rad)
 
 
+def calm_at_goal(s: MdpState, lin_vel_min_mps: float, attitude_min_rad: float, radius_m: float) -> torch.Tensor:
+    """`calm` with the base within `radius_m` of the goal (ours: the success test of a task with a goal)."""
+    return calm(s, lin_vel_min_mps, attitude_min_rad) & (s.goal_dist <= radius_m)
+
+
 def mean_ang_speed(window: torch.Tensor) -> torch.Tensor:
     """||w|| of eq. (1) judged over the dwell window: its mean, (N, K) -> (N,), so one calm sample is not enough."""
     return window.mean(dim=-1)

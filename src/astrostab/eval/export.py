@@ -19,7 +19,7 @@ import onnx
 import torch
 
 from astrostab.envs.curriculum import final_level, level_params
-from astrostab.envs.observations import ACTOR_FRAME_DIM
+from astrostab.envs.observations import ACTOR_FRAME_DIM, frame_dims
 from astrostab.robot import (
     CAPSULE_INTERIOR_M,
     HOME_KEY,
@@ -66,6 +66,10 @@ FRAME_LAYOUT: tuple[tuple[str, int, int, str, str], ...] = (
         "q_target^-1 * q_base (Hamilton product, w x y z), negated where w < 0 so that w >= 0 (identity on target)",
     ),
 )
+GOAL_ROW = ("goal", ACTOR_FRAME_DIM, ACTOR_FRAME_DIM + 3, "m",
+            "goal point minus base position qpos[0:3], rotated into the base frame by the inverse of qpos[3:7] "
+            "(tasks with a goal; the goal is given per episode, see task.goal)")
+"""The row a task with a goal adds after Table 1's 88."""
 
 EULER_CONVENTION = (
     "intrinsic Z-Y-X (q = q_z(yaw) q_y(pitch) q_x(roll)); with q = (w, x, y, z): "
@@ -160,15 +164,33 @@ def task(cfg: TrainCfg) -> dict[str, Any]:
         "ang_vel_max_radps": tc.ang_vel_max_radps,
         "collision_geoms": list(COLLISION_GEOMS),
         "end_priority": list(get_task(cfg.task).mdp.end_priority),  # the first that holds wins
+        **({"goal": goal_contract(cfg)} if env.observations.goal else {}),
+    }
+
+
+def goal_contract(cfg: TrainCfg) -> dict[str, Any]:
+    """How a task with a goal places its goal and judges it (envs/randomization.place_goals)."""
+    g = cfg.env.goal
+    return {
+        "distance": "the level's goal_distance_m along the capsule's x axis, direction +x or -x with equal odds",
+        "placement": (
+            "the start's base x is moved to nominal x - direction * distance / 2 plus Table 4's x offset shrunk "
+            f"so that start and goal stay within +-{g.x_limit_m} m of the capsule's centre; the goal is "
+            "start x + direction * distance, at the nominal base y and z (the capsule's long axis)"
+        ),
+        "x_limit_m": g.x_limit_m,
+        "success_radius_m": g.radius_m,
+        "statement": "success also needs ||goal - base position|| <= success_radius_m for the whole dwell",
     }
 
 
 def contract(cfg: TrainCfg, obs_dim: int, normalizer: torch.nn.Module | None = None) -> dict[str, Any]:
     """The deployment contract of a policy trained with `cfg`: everything a controller must reproduce outside Python."""
     oc, sc = cfg.env.observations, cfg.env.sim
-    frames = oc.actor_frames
-    if obs_dim != frames * ACTOR_FRAME_DIM:
-        raise ValueError(f"actor input has {obs_dim} floats, config says {frames} x {ACTOR_FRAME_DIM}")
+    frames, frame_dim = oc.actor_frames, frame_dims(oc.goal)[0]
+    if obs_dim != frames * frame_dim:
+        raise ValueError(f"actor input has {obs_dim} floats, config says {frames} x {frame_dim}")
+    layout = (*FRAME_LAYOUT, GOAL_ROW) if oc.goal else FRAME_LAYOUT
     model = load_model(timestep_s=sc.timestep_s)
     idx = resolve_index(model)
     policy_dt = sc.timestep_s * sc.substeps
@@ -192,15 +214,15 @@ def contract(cfg: TrainCfg, obs_dim: int, normalizer: torch.nn.Module | None = N
         "obs_dim": obs_dim,
         "action_dim": NUM_JOINTS,
         "frames": frames,
-        "frame_dim": ACTOR_FRAME_DIM,
+        "frame_dim": frame_dim,
         "stack_order": "oldest_to_newest",
-        "stack_layout": f"obs[k * {ACTOR_FRAME_DIM}:(k + 1) * {ACTOR_FRAME_DIM}] is frame k; k = {frames - 1} newest",
+        "stack_layout": f"obs[k * {frame_dim}:(k + 1) * {frame_dim}] is frame k; k = {frames - 1} newest",
         "reset_history": (
             "at an episode's start the history is zeros except the newest frame, the start state's (with "
             "last_action 0); after every policy step the frame of the state it reached is pushed"
         ),
         "frame_layout": [
-            {"name": n, "slice": [a, b], "size": b - a, "unit": u, "meaning": m} for n, a, b, u, m in FRAME_LAYOUT
+            {"name": n, "slice": [a, b], "size": b - a, "unit": u, "meaning": m} for n, a, b, u, m in layout
         ],
         "euler_convention": EULER_CONVENTION,
         "quaternion_convention": QUATERNION_CONVENTION,

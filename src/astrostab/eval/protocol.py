@@ -54,6 +54,7 @@ class _Recorder:
         self.env = env
         self.rows: list[tuple] = []
         self.target: np.ndarray | None = None
+        self.goal: np.ndarray | None = None
 
     def add(self, final: dict | None = None, steps: int | None = None) -> None:
         """Append the env's current state, or the terminal state `final` from extras["final_state"]."""
@@ -62,6 +63,8 @@ class _Recorder:
         steps = int(self.env.episode_length_buf[0]) if steps is None else steps
         if not self.rows:  # an episode's first state: its target (per episode in task stabilize)
             self.target = self.env.state.target_quat[0].numpy().copy()
+            if self.env.mdp.goal:  # and its goal point (world frame), so that anyone can re-judge it
+                self.goal = self.env.state.goal_pos[0].numpy().copy()
         self.rows.append(
             (steps * self.env.dt, *(s[k][0].numpy().copy() for k in
                                    ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "joint_pos")))
@@ -80,6 +83,7 @@ class _Recorder:
             target_quat=self.target,
             success=np.bool_(success),
             reason=np.str_(reason),
+            **({"goal_pos": self.goal} if self.goal is not None else {}),
         )
         self.rows.clear()
 
@@ -94,6 +98,7 @@ def run_seed(
     obs = env.get_observations()
     zero = torch.zeros(1, env.num_actions)
     done_count = steps = 0
+    success_steps: list[int] = []
     if recorder:
         recorder.add()
     while done_count < episodes:
@@ -106,6 +111,8 @@ def run_seed(
             continue
         reason = REASONS[int(env.reason[0])]
         reasons[reason] += 1
+        if reason == "success":
+            success_steps.append(steps)
         if recorder:
             recorder.add(extras["final_state"], steps)  # the terminal state, before the auto-reset
             recorder.write(record_dir / f"{tag}episode_{done_count:03d}.npz", reason == "success", reason)
@@ -117,6 +124,7 @@ def run_seed(
         "successes": reasons["success"],
         "success_rate": reasons["success"] / episodes,
         "reasons": reasons,
+        "median_time_to_success_s": float(np.median(success_steps)) * env.dt if success_steps else None,
     }
 
 
@@ -152,6 +160,8 @@ def evaluate(
             "ang_vel_min_radps": params.ang_vel_min_radps,
             "ang_vel_max_radps": cfg.env.terminations.ang_vel_max_radps,
             "success_dwell_s": cfg.env.terminations.success_dwell_s,
+            **({"goal_distance_m": params.goal_distance_m, "goal_radius_m": cfg.env.goal.radius_m}
+               if cfg.env.observations.goal else {}),
         }
         result["init_ranges"] = {
             "lin_vel_mps": list(params.lin_vel_range_mps),

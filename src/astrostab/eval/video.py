@@ -95,6 +95,7 @@ def render_episode(
         s = env.state
         for episode in range(episodes):
             target = s.target_quat[0].clone()  # per episode in task stabilize
+            goal = s.goal_pos[0].double().numpy().copy() if env.mdp.goal else None  # per episode, drawn
             head = episode_label(label, episode)
             steps = 0
             while True:
@@ -106,7 +107,9 @@ def render_episode(
                         float(s.ang_speed[0]),
                         float(np.degrees(float(s.attitude_error[0]))),
                     )
-                    writer.append_data(frames.render(qpos, lines, qvel, force))
+                    if goal is not None:
+                        lines = [*lines, f"goal {float(s.goal_dist[0]):.2f} m"]
+                    writer.append_data(frames.render(qpos, lines, qvel, force, goal))
                 actions = zero if actor is None else deterministic_actions(actor, obs)
                 obs, _, dones, extras = env.step(actions)
                 steps += 1
@@ -123,7 +126,9 @@ def render_episode(
                 _attitude_deg(fin["base_quat"], target),
                 end,
             )
-            last = frames.render(qpos, lines, qvel, force)
+            if goal is not None:
+                lines = [*lines, f"goal {float(np.linalg.norm(goal - fin['base_pos'].double().numpy())):.2f} m"]
+            last = frames.render(qpos, lines, qvel, force, goal)
             for _ in range(max(1, fps // 2)):
                 writer.append_data(last)
         writer.close()

@@ -11,9 +11,10 @@ from astrostab.envs.env import AstroEnv
 from astrostab.tasks.base import Task
 from astrostab.tasks.reorient import TASK as REORIENT
 from astrostab.tasks.stabilize import TASK as STABILIZE
+from astrostab.tasks.traverse import TASK as TRAVERSE
 from astrostab.train.config import TrainCfg
 
-TASKS: dict[str, Task] = {t.name: t for t in (STABILIZE, REORIENT)}
+TASKS: dict[str, Task] = {t.name: t for t in (STABILIZE, REORIENT, TRAVERSE)}
 DEFAULT_TASK = "stabilize"
 
 

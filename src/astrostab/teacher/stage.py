@@ -17,7 +17,7 @@ from pathlib import Path
 
 import torch
 
-from astrostab.envs.observations import ACTOR_FRAME_DIM
+from astrostab.envs.observations import frame_dims
 from astrostab.robot import NUM_JOINTS
 from astrostab.tasks import make_env
 from astrostab.teacher.dagger import distill
@@ -149,7 +149,7 @@ def dagger_learner_seconds(cfg: TrainCfg, repeats: int = 5) -> float:
 
     tc = cfg.teacher
     actor = build_actor(cfg)
-    obs_dim = cfg.env.observations.actor_frames * ACTOR_FRAME_DIM
+    obs_dim = cfg.env.observations.actor_frames * frame_dims(cfg.env.observations.goal)[0]
     opt = torch.optim.Adam(actor.mlp.parameters(), lr=tc.learning_rate)
     x, y = torch.randn(tc.batch_size, obs_dim), torch.zeros(tc.batch_size, NUM_JOINTS)
     with torch.no_grad():

@@ -250,6 +250,11 @@ ADDED_KEYS = (
     "teacher.scale",
     "env.domain",
     "env.randomization.tilt_axis",
+    "env.goal",
+    "env.observations.goal",
+    "env.curriculum.goal_distance_init_m",
+    "env.curriculum.goal_distance_max_m",
+    "env.curriculum.goal_distance_step_m",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 

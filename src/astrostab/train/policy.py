@@ -10,7 +10,7 @@ from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
 from astrostab.config import ConfigError
-from astrostab.envs.observations import ACTOR_FRAME_DIM, CRITIC_FRAME_DIM
+from astrostab.envs.observations import frame_dims
 from astrostab.robot import NUM_JOINTS
 from astrostab.train.checkpoint import POLICY_KEYS, CheckpointError, load_checkpoint
 from astrostab.train.config import TrainCfg, load_train_cfg, rsl_rl_dict
@@ -19,10 +19,11 @@ from astrostab.train.config import TrainCfg, load_train_cfg, rsl_rl_dict
 def dummy_obs(cfg: TrainCfg, batch: int = 1) -> TensorDict:
     """Zero observations with the shapes of `cfg` (sizes the networks)."""
     oc = cfg.env.observations
+    actor_dim, critic_dim = frame_dims(oc.goal)
     return TensorDict(
         {
-            "actor": torch.zeros(batch, oc.actor_frames * ACTOR_FRAME_DIM),
-            "critic": torch.zeros(batch, oc.critic_frames * CRITIC_FRAME_DIM),
+            "actor": torch.zeros(batch, oc.actor_frames * actor_dim),
+            "critic": torch.zeros(batch, oc.critic_frames * critic_dim),
         },
         batch_size=[batch],
     )
