@@ -252,3 +252,60 @@ def test_start_sampler_follows_table_4_and_5(exports):
         d.qpos[:], d.qvel[:] = qpos, qvel
         mujoco.mj_forward(ctrl.model, d)
         assert not dm._robot_touches_world(ctrl.model, d)
+
+
+@pytest.fixture(scope="module")
+def traverse_export(tmp_path_factory) -> tuple[Path, Path]:
+    """A fresh `traverse` actor (varying actions) and its export: the frames end with the goal."""
+    tmp = tmp_path_factory.mktemp("deploy_traverse")
+    cfg = presets.cpu("traverse")
+    cfg.runner.num_envs = 2
+    cfg.env.sim.num_threads = 1
+    cfg.policy.actor_output_gain = 1.0
+    env = make_env(cfg.task, cfg=cfg.env, num_envs=2, seed=0)
+    runner = Runner(env, cfg, log_dir=None)
+    ckpt = tmp / "traverse.pt"
+    runner.save(str(ckpt))
+    env.close()
+    return ckpt, export_policy(ckpt, tmp / "traverse")["contract"].parent
+
+
+def test_traverse_reference_controller_feeds_the_goal_and_matches_env(traverse_export):
+    ckpt, export_dir = traverse_export
+    actor, cfg, _ = load_policy(ckpt)
+    env = make_eval_env(cfg, 42, "final", max_level_reached=1)
+    qpos, qvel = env.sim.qpos[0].numpy().copy(), env.sim.qvel[0].numpy().copy()
+    goal = env.state.goal_pos[0].double().numpy().copy()
+    obs, targets, reason = env.get_observations(), [], None
+    for _ in range(150):
+        obs, _, dones, _ = env.step(deterministic_actions(actor, obs))
+        targets.append(env.sim._control[0, 0].copy())
+        if bool(dones[0]):
+            reason = REASONS[int(env.reason[0])]
+            break
+    env.close()
+    ctrl = dm.Controller(export_dir)
+    assert ctrl.has_goal and ctrl.frame_dim == 91 and "goal" in ctrl.contract["task"]
+    with pytest.raises(dm.ContractError, match="goal"):
+        ctrl.reset(qpos, qvel)  # a goal policy without its goal is refused, not run blind
+    judge = dm.Judge(ctrl.contract, ctrl.model, dm.level_of(ctrl.contract, "final"))
+    ep = dm.run_episode(ctrl, qpos, qvel, len(targets), judge, goal)
+    assert ep.reason == reason
+    np.testing.assert_allclose(ep.targets, np.array(targets), atol=1e-4, rtol=0)
+    wrong = dm.run_episode(ctrl, qpos, qvel, len(targets), None, goal + np.array([0.5, 0.0, 0.0]))
+    assert np.abs(wrong.targets - np.array(targets)).max() > 1e-3  # the goal rows reach the policy
+
+
+def test_traverse_start_sampler_places_the_goal_as_the_contract_says(traverse_export):
+    ctrl = dm.Controller(traverse_export[1])
+    level = dm.level_of(ctrl.contract, "final")
+    assert level.goal_distance_m == 2.5
+    rng = np.random.default_rng(0)
+    home = np.array(ctrl.model.key(HOME_KEY).qpos)
+    signs = set()
+    for _ in range(20):
+        qpos, _, goal = dm.sample_start(ctrl, level, rng)
+        assert abs(abs(goal[0] - qpos[0]) - 2.5) < 1e-9 and abs(goal[0]) <= 1.5 + 1e-9 and abs(qpos[0]) <= 1.5 + 1e-9
+        np.testing.assert_allclose(goal[1:], home[1:3])
+        signs.add(np.sign(goal[0] - qpos[0]))
+    assert signs == {-1.0, 1.0}
