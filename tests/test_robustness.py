@@ -76,3 +76,21 @@ def test_an_unknown_condition_is_a_one_line_error(capsys):
     assert main(["robustness", "--checkpoint", POLICY, "--conditions", "gravity x2"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "gravity x2" in err
+
+
+def test_evaluation_drops_the_runs_training_randomization():
+    """A policy trained under env.domain is judged on the nominal model; the suite adds model error by name only."""
+    from astrostab.envs.config import DomainCfg
+    from astrostab.eval.protocol import eval_env_cfg
+    from astrostab.eval.robustness import SUITE, condition_cfg
+    from astrostab.tasks import cpu
+
+    cfg = cpu("stabilize")
+    cfg.env.domain.friction_scale, cfg.env.domain.push_mps = (0.4, 1.6), (0.0, 0.25)
+    cfg.env.randomization.tilt_axis = "random"
+    nominal = eval_env_cfg(cfg.env)
+    assert nominal.domain == DomainCfg() and nominal.randomization.tilt_axis == "euler"
+    assert cfg.env.domain.friction_scale == (0.4, 1.6)  # the run's own config is untouched
+    mass = next(c for c in SUITE if c.name == "mass x1.15")
+    judged = condition_cfg(cfg, mass, 0.01).env
+    assert judged.domain.mass_scale == (1.15, 1.15) and judged.domain.friction_scale == (1.0, 1.0)

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from astrostab.envs import AstroEnv
-from astrostab.envs.config import EnvCfg
+from astrostab.envs.config import DomainCfg, EnvCfg
 from astrostab.envs.terminations import REASONS
 from astrostab.tasks import make_env
 from astrostab.train.config import TrainCfg
@@ -30,11 +30,16 @@ PAPER_TABLE3 = {"42": 0.62, "603": 0.70, "9049": 0.62}
 """The paper's Table 3 success rates per seed, at its highest curriculum level."""
 
 
-def eval_env_cfg(env_cfg: EnvCfg) -> EnvCfg:
-    """The run's env config for evaluation, always eager (`compile_mdp` off): evaluation figures then
-    reproduce bitwise whichever way the run trained, and a small eval env would not repay a compile."""
+def eval_env_cfg(env_cfg: EnvCfg, nominal: bool = True) -> EnvCfg:
+    """The run's env config for evaluation, on the nominal model and always eager: a run's training
+    randomization of the model (`env.domain`, the random-axis tilt) is dropped, since model error is what the
+    perturbation suite adds by name; `compile_mdp` is off, so that evaluation figures reproduce bitwise whichever
+    way the run trained (and a small eval env would not repay a compile)."""
     out = copy.deepcopy(env_cfg)
     out.compile_mdp = False
+    if nominal:  # (False: `env_cfg` already is the model to judge on, e.g. a suite condition's)
+        out.domain = DomainCfg()
+        out.randomization.tilt_axis = "euler"
     return out
 
 

@@ -88,8 +88,11 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def condition_cfg(cfg: TrainCfg, cond: Condition, dt: float) -> TrainCfg:
-    """The checkpoint's config with the condition's env overrides (scaled from its own values)."""
-    return apply_overrides(copy.deepcopy(cfg), [f"env.{o}" for o in cond.env_overrides(dt)])
+    """The checkpoint's config on the nominal model (its training randomization dropped) with the condition's env
+    overrides (scaled from its own values)."""
+    base = copy.deepcopy(cfg)
+    base.env = eval_env_cfg(cfg.env)
+    return apply_overrides(base, [f"env.{o}" for o in cond.env_overrides(dt)])
 
 
 _KEYS = ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "joint_pos")
@@ -98,8 +101,9 @@ _KEYS = ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "joint_pos")
 @torch.no_grad()
 def first_episodes(cfg: TrainCfg, actor, seed: int, episodes: int, record_dir: Path | None = None) -> dict:
     """`episodes` worlds of one env (seed `seed`, final level) each run their first episode under `actor`
-    (None: do nothing); returns eval's per-seed counts, and with `record_dir` one .npz per episode."""
-    env = make_env(cfg.task, cfg=eval_env_cfg(cfg.env), num_envs=episodes, seed=seed)
+    (None: do nothing) on `cfg`'s model as given (`condition_cfg` makes it); returns eval's per-seed counts, and
+    with `record_dir` one .npz per episode."""
+    env = make_env(cfg.task, cfg=eval_env_cfg(cfg.env, nominal=False), num_envs=episodes, seed=seed)
     try:
         env.curriculum.pin("final")
         env.keep_final_obs = record_dir is not None
