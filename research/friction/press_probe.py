@@ -1,7 +1,7 @@
 """Does a brace that presses harder hold on a less grippy capsule? Constant actions that straighten the knees and
 elbows by `press` (0 = the brace, 1 = straight), first episodes of 128 worlds at the final level, `stabilize`.
 
-    PYTHONPATH=src python research/friction/press_probe.py [FRICTIONS [PRESSES]]   (comma-separated)
+    PYTHONPATH=src python research/friction/press_probe.py [FRICTIONS [PRESSES [OVERRIDE ...]]]
 """
 
 from __future__ import annotations
@@ -23,13 +23,14 @@ def main() -> None:
 
     frictions = tuple(float(x) for x in sys.argv[1].split(",")) if len(sys.argv) > 1 else FRICTIONS
     presses = tuple(float(x) for x in sys.argv[2].split(",")) if len(sys.argv) > 2 else PRESSES
+    extra = sys.argv[3:]  # more env overrides, e.g. randomization.tilt_axis=random
     torch.set_num_threads(1)
     brace = POSTURES["brace"]
     for friction in frictions:
         for press in presses:
             env = astrostab.make_env("stabilize", num_envs=N, seed=11, overrides=[
                 "curriculum.start_level=21", "curriculum.enabled=false",
-                f"domain.friction_scale={friction},{friction}"])
+                f"domain.friction_scale={friction},{friction}", *extra])
             a = torch.zeros(N, 26)
             scale = env.cfg.actions.residual_scale_rad
             for s in ("left", "right"):  # toward 0 rad (straight) by `press` of the brace's bend
@@ -44,7 +45,8 @@ def main() -> None:
                 ended |= dones
             wins = int((reason == REASONS.index("success")).sum())
             counts = {r: int((reason == i).sum()) for i, r in enumerate(REASONS) if int((reason == i).sum())}
-            print(f"friction x{friction} press {press:+.1f}: success {wins}/{N} | {counts}", flush=True)
+            tag = " ".join(extra)
+            print(f"friction x{friction} press {press:+.1f} {tag}: success {wins}/{N} | {counts}", flush=True)
             env.close()
 
 
