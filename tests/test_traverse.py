@@ -163,3 +163,25 @@ def test_registered_in_gymnasium_and_the_registry():
 def test_a_goal_beyond_the_limit_is_refused():
     with pytest.raises(ConfigError, match="goal_distance_max_m"):
         _env(extra=("goal.x_limit_m=1.0",))
+
+
+def test_the_video_frame_draws_the_goal():
+    """`astrostab play` and eval videos show the goal: the frame differs from the bare one by a green sphere."""
+    import numpy as np
+
+    from astrostab.render import FrameMaker
+
+    env = _env(level=11, n=1, seed=0)
+    frames = FrameMaker(env, 160, 120, "follow", fast=True)
+    try:
+        frames.contacts = False
+        qpos, qvel, force = frames.world_state(0)
+        bare = frames.render(qpos, [], qvel, force).astype(int)
+        marked = frames.render(qpos, [], qvel, force, env.state.goal_pos[0].double().numpy()).astype(int)
+        changed = np.abs(marked - bare).sum(axis=-1) > 0
+        assert changed.sum() > 50  # the sphere covers pixels
+        greener = (marked[..., 1] - marked[..., 0])[changed].mean() > (bare[..., 1] - bare[..., 0])[changed].mean()
+        assert greener
+    finally:
+        frames.close()
+        env.close()
