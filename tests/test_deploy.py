@@ -62,6 +62,7 @@ def exports(tmp_path_factory) -> dict[str, tuple[Path, Path]]:
     cfg.env.actions.mode = "absolute"
     cfg.env.actions.target_filter = 0.0
     cfg.policy.actor_output_gain = 1.0  # rsl_rl's init: a policy whose actions vary
+    torch.manual_seed(0)  # the same actor every run
     env = make_env(cfg.task, cfg=cfg.env, num_envs=2, seed=0)
     runner = Runner(env, cfg, log_dir=None)
     ckpt = tmp / "absolute.pt"
@@ -262,6 +263,7 @@ def traverse_export(tmp_path_factory) -> tuple[Path, Path]:
     cfg.runner.num_envs = 2
     cfg.env.sim.num_threads = 1
     cfg.policy.actor_output_gain = 1.0
+    torch.manual_seed(0)  # one actor every run: a random one can flail into a contact that splits the two sims
     env = make_env(cfg.task, cfg=cfg.env, num_envs=2, seed=0)
     runner = Runner(env, cfg, log_dir=None)
     ckpt = tmp / "traverse.pt"

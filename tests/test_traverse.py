@@ -105,6 +105,16 @@ def test_approach_command_tracks_cruise_far_and_zero_at_the_goal():
     assert math.isclose(float(rew.approach_vel_exp(s, 4.0, 0.3, 0.6)[0]), math.exp(-1.2), rel_tol=1e-6)
 
 
+def test_goal_progress_pays_speed_toward_the_goal_only():
+    s = allocate(4, 26, IDENTITY, "cpu")
+    s.goal_b[:] = torch.tensor([[2.0, 0.0, 0.0], [2.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    s.goal_dist[:] = torch.linalg.vector_norm(s.goal_b, dim=-1)
+    s.base_lin_vel[:] = torch.tensor([[0.15, 0.1, 0.0], [0.0, 0.0, 0.0], [0.6, 0.0, 0.0], [0.3, 0.0, 0.0]])
+    r = rew.goal_progress(s, cruise_mps=0.3, radius_m=0.15)
+    # half the cruise toward it (the sideways part earns nothing), still, away (clipped), inside the radius
+    assert_close(r, torch.tensor([0.5, 0.0, -1.0, 0.0]))
+
+
 def test_zero_policy_succeeds_only_where_the_goal_is_at_the_start():
     for level, expect in ((1, True), (6, False)):
         env = _env(level=level, n=8, extra=("terminations.episode_length_steps=300",))

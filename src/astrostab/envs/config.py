@@ -81,6 +81,8 @@ class RewardCfg:
     """Table 2 scale of ||qddot||^2 ((rad/s^2)^2)."""
     limb_wall_contact: float = bounded(0.0)
     """Ours: reward per hand/foot touching a wall, to help discover bracing."""
+    goal_progress: float = bounded(0.0)
+    """Ours, tasks with a goal: scale of the speed toward the goal (a fraction of the cruise speed)."""
     lin_vel_rate: float = bounded(4.0, 0.0)
     """exp(-4 ||v||), Table 2."""
     ang_vel_rate: float = bounded(3.5, 0.0)

@@ -23,6 +23,13 @@ def approach_vel_exp(s: MdpState, rate: float, cruise_mps: float, gain_per_s: fl
     return torch.exp(-rate * torch.linalg.vector_norm(s.base_lin_vel - command, dim=-1))
 
 
+def goal_progress(s: MdpState, cruise_mps: float, radius_m: float) -> torch.Tensor:
+    """Reward speed toward the goal, v^b . goal_b / |goal_b| / cruise clipped to [-1, 1], 0 within the radius
+    (ours, tasks with a goal: standing still earns nothing, where `approach_vel_exp` pays most of its scale)."""
+    toward = (s.base_lin_vel * s.goal_b).sum(dim=-1) / s.goal_dist.clamp_min(1e-6)
+    return torch.where(s.goal_dist > radius_m, (toward / cruise_mps).clamp(-1.0, 1.0), 0.0)
+
+
 def ang_vel_exp(s: MdpState, rate: float) -> torch.Tensor:
     """Reward a non-spinning base: exp(-3.5 ||w^b||_2) (Table 2 "Ang. vel. tracking")."""
     return torch.exp(-rate * s.ang_speed)

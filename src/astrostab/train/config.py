@@ -255,6 +255,7 @@ ADDED_KEYS = (
     "env.curriculum.goal_distance_init_m",
     "env.curriculum.goal_distance_max_m",
     "env.curriculum.goal_distance_step_m",
+    "env.rewards.goal_progress",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 

@@ -14,7 +14,11 @@ APPROACH = RewardTerm("lin_vel_exp", rew.approach_vel_exp, lambda env: {
     "gain_per_s": env.cfg.goal.approach_gain_per_s})
 """Table 2's "Lin. vel. tracking" row with the approach command instead of 0 (the same row, weight and gate)."""
 
-REWARDS = tuple(APPROACH if t.name == "lin_vel_exp" else t for t in STABILIZE_REWARDS)
+PROGRESS = RewardTerm("goal_progress", rew.goal_progress, lambda env: {
+    "cruise_mps": env.cfg.goal.cruise_mps, "radius_m": env.cfg.goal.radius_m})
+"""Ours: the speed toward the goal, which standing braced does not earn."""
+
+REWARDS = (*(APPROACH if t.name == "lin_vel_exp" else t for t in STABILIZE_REWARDS), PROGRESS)
 
 CALM = RewardTerm("calm_at_goal", term.calm_at_goal, lambda env: {
     "lin_vel_min_mps": env.lin_vel_min, "attitude_min_rad": env.attitude_min, "radius_m": env.cfg.goal.radius_m})
