@@ -38,7 +38,8 @@ def main() -> None:
             if z is None:
                 pol = lambda obs: torch.zeros(a.envs, 26)  # noqa: E731
             else:
-                pol = ScriptedTraverse(env.dt, env.cfg.observations.actor_frames, kind=str(z.get("kind", "push")),
+                kind = str(z["kind"]) if "kind" in z.files else ("gait" if z["plus"].size == 10 else "push")
+                pol = ScriptedTraverse(env.dt, env.cfg.observations.actor_frames, kind=kind,
                                        plus=tuple(z["plus"].tolist()), minus=tuple(z["minus"].tolist()), brake_m=brake,
                                        feedback=fb)
             obs = env.get_observations()
