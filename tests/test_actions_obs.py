@@ -122,21 +122,6 @@ def test_brace_posture_reaches_floor_and_ceiling_and_centres_the_residual_map():
     env.close()
 
 
-def test_soft_brace_is_the_brace_with_knees_and_elbows_bent_more_and_stays_a_mirror_image():
-    import numpy as np
-
-    from astrostab.robot import JOINT_NAMES, MIRROR_PERM, MIRROR_SIGN, posture_targets
-
-    idx = resolve_index(load_model())
-    brace, soft = posture_targets(idx, "brace"), posture_targets(idx, "brace_soft")
-    bent = [i for i, n in enumerate(JOINT_NAMES) if n.endswith(("_elbow_pitch", "_leg_knee"))]
-    others = [i for i in range(len(JOINT_NAMES)) if i not in bent]
-    np.testing.assert_array_equal(soft[others], brace[others])
-    np.testing.assert_allclose(soft[bent], 1.5 * brace[bent])
-    offset = soft - brace  # an offset of the brace in joint space mirrors onto itself
-    np.testing.assert_allclose(offset[list(MIRROR_PERM)] * np.array(MIRROR_SIGN), offset)
-
-
 # ---------------------------------------------------------------- FrameStack
 
 

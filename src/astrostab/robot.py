@@ -53,13 +53,6 @@ POSTURES: dict[str, dict[str, float]] = {
 """Named whole-body postures; joints not named stay at mid-range. `brace` wedges the robot between
 floor and ceiling: a straight leg reaches 0.92 m below the torso origin (floor 0.9 m below the capsule
 centre), the arms 0.65 m above shoulders 0.41 m up (ceiling at 0.9 m)."""
-POSTURES["brace_soft"] = {
-    **POSTURES["brace"],
-    **{f"{s}_arm_elbow_pitch": -0.45 for s in SIDES},
-    **{f"{s}_leg_knee": 0.225 for s in SIDES},
-}
-"""The brace with knees and elbows bent 1.5x (research/friction/press_probe.py: it holds better open loop)."""
-
 
 MIRROR_PERM = tuple(
     JOINT_NAMES.index(n.replace("left", "@").replace("right", "left").replace("@", "right")) for n in JOINT_NAMES

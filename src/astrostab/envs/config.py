@@ -35,7 +35,7 @@ class ActionCfg:
     """`absolute`: eq. (4), the action spans each joint's range; `residual` (ours): centre posture + scale x a."""
     residual_scale_rad: float = bounded(0.5, 0.0, 3.2, open_lo=True)
     """Half-width of the residual map around its centre posture (clipped to the joint range)."""
-    residual_center: Literal["nominal", "brace", "brace_soft"] = "nominal"
+    residual_center: Literal["nominal", "brace"] = "nominal"
     """Centre of the residual map (ours): the mid-range pose, or `robot.POSTURES["brace"]` (wedged
     between floor and ceiling), so that action 0 already braces and the policy learns corrections."""
     target_filter: float = bounded(0.0, 0.0, 0.99)
