@@ -1,4 +1,5 @@
-"""Why episodes time out under a friction scale: the success criteria's margins in the last second (research).
+"""Why episodes time out under a friction scale: the success criteria's margins in the last second, and whether
+the base's speed there is a steady creep or a sway (research).
 
     PYTHONPATH=src python research/friction/timeout_probe.py 1.5 [0.5 1.0] [--kd 2.0]
 """
@@ -31,11 +32,14 @@ def main() -> None:
         p, n = env.curriculum.params, env.num_envs
         ended = torch.zeros(n, dtype=torch.bool)
         reason = torch.full((n,), -1)
-        last = {k: torch.zeros(n, 100) for k in ("v", "att", "w")}
+        last = {k: torch.zeros(n, 100) for k in ("v", "att", "w")}  # each episode's last second
+        vel, pos = torch.zeros(n, 100, 3), torch.zeros(n, 100, 3)
         for t in range(env.max_episode_length):
             s = env.state
             for k, x in (("v", s.lin_speed), ("att", s.attitude_error), ("w", s.ang_speed)):
                 last[k][:, t % 100] = torch.where(ended, last[k][:, t % 100], x)
+            for buf, x in ((vel, s.base_lin_vel), (pos, s.base_pos)):
+                buf[:, t % 100] = torch.where(ended[:, None], buf[:, t % 100], x)
             obs, _, dones, _ = env.step(deterministic_actions(actor, obs))
             first = dones & ~ended
             reason[first] = env.reason[first]
@@ -52,6 +56,11 @@ def main() -> None:
                   f"(over: {int((v > p.lin_vel_min_mps).sum())}),"
                   f" att {torch.rad2deg(att).median():.2f} deg (over: {int((att > p.attitude_min_rad).sum())}),"
                   f" w {w.median():.4f} rad/s (over: {int((w > p.ang_vel_min_radps).sum())})", flush=True)
+            v_out = vel[out]
+            travel = (pos[out].max(1).values - pos[out].min(1).values).norm(dim=-1)
+            print(f"  creep or sway: |mean v| {v_out.mean(1).norm(dim=-1).median():.4f} m/s against mean |v| "
+                  f"{v_out.norm(dim=-1).mean(1).median():.4f} m/s, travel {travel.median():.4f} m; mean |v| per base "
+                  f"axis {[round(x, 4) for x in v_out.abs().mean((0, 1)).tolist()]}", flush=True)
         env.close()
 
 

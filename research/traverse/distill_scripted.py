@@ -12,9 +12,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
 import torch
-from scripted import ScriptedTraverse
+from scripted import from_file
 
 import astrostab
 from astrostab.envs.terminations import REASONS
@@ -56,7 +55,6 @@ def main() -> None:
     a = ap.parse_args()
     ckpt, full = latest_checkpoint(a.run)
     actor, _, _ = load_policy(ckpt)
-    z = np.load(a.params)
     fb = load_checkpoint("src/astrostab/assets/policies/stabilize.pt", POLICY_KEYS)["teacher_feedback"].float()
     envs = [astrostab.make_env("traverse", num_envs=a.envs, seed=a.seed + i, overrides=[
         f"curriculum.start_level={lv}", "curriculum.enabled=false", f"terminations.episode_length_steps={a.steps}"])
@@ -67,9 +65,7 @@ def main() -> None:
     for r in range(a.rounds + 1):
         actor.eval()
         for lv, env in zip(a.levels, envs, strict=True):
-            expert = ScriptedTraverse(env.dt, env.cfg.observations.actor_frames, kind=str(z.get("kind", "push")),
-                                      plus=tuple(z["plus"].tolist()), minus=tuple(z["minus"].tolist()),
-                                      brake_m=a.brake, feedback=fb)
+            expert = from_file(a.params, env.dt, env.cfg.observations.actor_frames, brake_m=a.brake, feedback=fb)
             env.reset()
             x, y, wins, ends = collect(env, expert, actor, r == 0, a.every)
             xs.append(x)

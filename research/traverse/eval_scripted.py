@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
 import torch
-from scripted import ScriptedTraverse
+from scripted import from_file
 
 import astrostab
 from astrostab.envs.terminations import REASONS
@@ -27,7 +26,6 @@ def main() -> None:
     ap.add_argument("--feedback", action="store_true", help="stabilize.pt's attitude feedback on top")
     a = ap.parse_args()
     torch.set_num_threads(1)
-    z = None if a.params == "zero" else np.load(a.params)
     fb = None
     if a.feedback:
         fb = load_checkpoint("src/astrostab/assets/policies/stabilize.pt", POLICY_KEYS)["teacher_feedback"].float()
@@ -35,13 +33,10 @@ def main() -> None:
         for brake in a.brake:
             env = astrostab.make_env("traverse", num_envs=a.envs, seed=7, overrides=[
                 f"curriculum.start_level={level}", "curriculum.enabled=false", *a.set])
-            if z is None:
+            if a.params == "zero":
                 pol = lambda obs: torch.zeros(a.envs, 26)  # noqa: E731
             else:
-                kind = str(z["kind"]) if "kind" in z.files else ("gait" if z["plus"].size == 10 else "push")
-                pol = ScriptedTraverse(env.dt, env.cfg.observations.actor_frames, kind=kind,
-                                       plus=tuple(z["plus"].tolist()), minus=tuple(z["minus"].tolist()), brake_m=brake,
-                                       feedback=fb)
+                pol = from_file(a.params, env.dt, env.cfg.observations.actor_frames, brake_m=brake, feedback=fb)
             obs = env.get_observations()
             ended = torch.zeros(a.envs, dtype=torch.bool)
             reason = torch.full((a.envs,), -1)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 
 from astrostab.envs.observations import ACTOR_FRAME_DIM, frame_dims
@@ -107,3 +108,12 @@ class ScriptedTraverse:
         if self.feedback is not None:
             a = attitude_feedback(a, newest[:, 84:88], newest[:, 52:55], self.feedback, self.damping_s)
         return a
+
+
+def from_file(path, dt: float, frames: int, brake_m: float = BRAKE_M, feedback: torch.Tensor | None = None
+              ) -> ScriptedTraverse:
+    """The controller of a search's .npz (gait_search.py: 10 parameters, push_search.py: 12, or a `kind` entry)."""
+    z = np.load(path)
+    kind = str(z["kind"]) if "kind" in z.files else ("gait" if z["plus"].size == NUM_PARAMS else "push")
+    return ScriptedTraverse(dt, frames, kind=kind, plus=tuple(z["plus"].tolist()), minus=tuple(z["minus"].tolist()),
+                            brake_m=brake_m, feedback=feedback)

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from astrostab.envs import AstroEnv
-from astrostab.envs.config import DomainCfg, EnvCfg
+from astrostab.envs.config import DomainCfg, EnvCfg, RandomizationCfg
 from astrostab.envs.terminations import REASONS
 from astrostab.tasks import make_env
 from astrostab.train.config import TrainCfg
@@ -39,7 +39,7 @@ def eval_env_cfg(env_cfg: EnvCfg, nominal: bool = True) -> EnvCfg:
     out.compile_mdp = False
     if nominal:  # (False: `env_cfg` already is the model to judge on, e.g. a suite condition's)
         out.domain = DomainCfg()
-        out.randomization.tilt_axis = "euler"
+        out.randomization.tilt_axis = RandomizationCfg().tilt_axis
     return out
 
 
