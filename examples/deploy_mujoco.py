@@ -118,6 +118,9 @@ class Controller:
         phys = c["physics"]
         if self.model.opt.timestep != phys["timestep_s"]:
             raise ContractError(f"{c['model']}: timestep {self.model.opt.timestep} s, contract {phys['timestep_s']} s")
+        cone = ("pyramidal", "elliptic")[int(self.model.opt.cone)]
+        if cone != phys.get("cone", cone):
+            raise ContractError(f"{c['model']}: {cone} friction cone, contract {phys['cone']}")
         self.substeps = int(phys["substeps"])
         self._check_joints(c["joints"]["names"])
         options = ort.SessionOptions()

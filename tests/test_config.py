@@ -67,6 +67,19 @@ def test_removed_keys_load_at_their_default_and_fail_otherwise():
         load_train_cfg(old)
 
 
+def test_a_config_saved_before_the_cone_key_keeps_the_pyramidal_cone():
+    """The scene had pyramidal cones before `env.sim.cone`: an old run resumes and evaluates on its physics."""
+    from astrostab.tasks import cpu
+    from astrostab.train.config import load_train_cfg
+
+    assert cpu().env.sim.cone == "elliptic"
+    old = to_dict(cpu())
+    del old["env"]["sim"]["cone"]
+    assert load_train_cfg(old).env.sim.cone == "pyramidal"
+    old["env"]["sim"]["cone"] = "elliptic"
+    assert load_train_cfg(old).env.sim.cone == "elliptic"
+
+
 def test_presets_are_fresh_copies():
     a, b = stabilize.paper_env(), stabilize.paper_env()
     a.sim.substeps = 5

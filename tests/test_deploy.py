@@ -20,7 +20,7 @@ from astrostab import tasks as presets
 from astrostab.envs.terminations import REASONS
 from astrostab.eval.export import MJCF_NAME, ONNX_CONTRACT_KEY, export_policy
 from astrostab.eval.protocol import make_eval_env
-from astrostab.robot import ASSETS, HOME_KEY, load_model, nominal_qpos, posture_targets, resolve_index
+from astrostab.robot import ASSETS, CONES, HOME_KEY, load_model, nominal_qpos, posture_targets, resolve_index
 from astrostab.tasks import get_task, make_env
 from astrostab.train.policy import deterministic_actions, load_policy
 from astrostab.train.runner import Runner
@@ -161,7 +161,8 @@ def test_contract_follows_the_checkpoint_config(exports):
         mode = get_task(cfg.task).target.mode
         assert c["target_attitude"]["mode"] == mode
         assert (c["target_attitude"]["quat_wxyz"] is None) == (mode == "start")
-        assert c["physics"] == {**c["physics"], "timestep_s": cfg.env.sim.timestep_s, "substeps": cfg.env.sim.substeps}
+        sc = cfg.env.sim
+        assert c["physics"] == {**c["physics"], "timestep_s": sc.timestep_s, "substeps": sc.substeps, "cone": sc.cone}
     start, cpu = (json.loads((exports[n][1] / "policy_contract.json").read_text()) for n in ("start", "cpu"))
     assert start["action_map"]["filter"] == cpu["action_map"]["filter"] == 0.95  # both shipped: brace, low-pass
     assert start["action_map"]["center_rad"][0] == -2.7 and start["target_attitude"]["mode"] == "start"
@@ -182,6 +183,7 @@ def test_mjcf_beside_the_onnx_is_the_trained_model(exports):
         m = mujoco.MjModel.from_xml_path(str(out / c["model"]))
         ref = load_model(timestep_s=cfg.env.sim.timestep_s)
         assert m.opt.timestep == cfg.env.sim.timestep_s
+        assert m.opt.cone == CONES[cfg.env.sim.cone] == CONES[c["physics"]["cone"]]
         for field in ("actuator_gainprm", "actuator_biasprm", "actuator_forcerange", "jnt_range", "body_mass"):
             np.testing.assert_allclose(getattr(m, field), getattr(ref, field), rtol=1e-12, atol=0)
         j = c["joints"]
@@ -189,6 +191,20 @@ def test_mjcf_beside_the_onnx_is_the_trained_model(exports):
         np.testing.assert_array_equal(j["kd"], -m.actuator_biasprm[:, 2])
         np.testing.assert_array_equal(m.actuator_biasprm[:, 1], -m.actuator_gainprm[:, 0])  # a position servo
         np.testing.assert_array_equal(j["torque_limit"], m.actuator_forcerange[:, 1])
+
+
+def test_shipped_policies_keep_the_cone_they_trained_on(exports):
+    """Saved before `SimCfg.cone` existed, they trained on the pyramidal cone; a new run has the default."""
+    cones = {name: json.loads((out / "policy_contract.json").read_text())["physics"]["cone"]
+             for name, (_, out) in exports.items()}
+    assert cones == {"start": "pyramidal", "cpu": "pyramidal", "absolute": "elliptic"}
+
+
+def test_a_model_of_another_cone_is_refused(exports):
+    contract = copy.deepcopy(dm.load_contract(exports["absolute"][1]))
+    contract["physics"]["cone"] = "pyramidal"
+    with pytest.raises(dm.ContractError, match="elliptic friction cone, contract pyramidal"):
+        dm.Controller(exports["absolute"][1], contract)
 
 
 def test_home_keyframe_touches_nothing(exports):

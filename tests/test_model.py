@@ -144,3 +144,15 @@ def test_exported_mjcf_is_self_contained(tmp_path, model):
     assert (other.nq, other.nu, other.nsensordata, other.ngeom) == (model.nq, model.nu, model.nsensordata, model.ngeom)
     np.testing.assert_array_equal(other.jnt_range, model.jnt_range)
     assert "<include" not in out.read_text()
+
+
+@pytest.mark.parametrize("cone", ["pyramidal", "elliptic"])
+def test_the_env_simulates_the_configured_friction_cone(cone):
+    from astrostab.robot import CONES
+    from astrostab.tasks import get_task, make_env
+
+    cfg = get_task("stabilize").cpu().env
+    cfg.sim.cone, cfg.sim.num_threads = cone, 1
+    env = make_env("stabilize", cfg=cfg, num_envs=1, seed=0)
+    assert env.model.opt.cone == CONES[cone] == env.sim.model.opt.cone
+    env.close()

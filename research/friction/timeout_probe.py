@@ -1,7 +1,11 @@
 """Why episodes time out under a friction scale: the success criteria's margins in the last second, and whether
 the base's speed there is a steady creep or a sway (research).
 
-    PYTHONPATH=src python research/friction/timeout_probe.py 1.5 [0.5 1.0] [--kd 2.0]
+    PYTHONPATH=src python research/friction/timeout_probe.py 1.5 [0.5 1.0] [--kd 2.0] [--teacher | --zero] [--fb-scale X] [--no-table] [--cone elliptic] [--impratio R]
+
+--teacher runs the policy file's teacher (its table by start attitude plus its feedback) instead of the student;
+--zero the brace (action 0); --fb-scale scales the teacher's feedback, --no-table zeroes its table; --cone sets env.sim.cone (the policy file trained on `pyramidal`), --impratio
+MuJoCo's ratio of frictional to normal constraint impedance (elliptic cones only).
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import torch
 from astrostab.envs.terminations import REASONS
 from astrostab.eval.protocol import eval_env_cfg
 from astrostab.tasks import make_env
+from astrostab.teacher.table import TiltTable
 from astrostab.train.policy import deterministic_actions, load_policy
 
 
@@ -20,14 +25,29 @@ from astrostab.train.policy import deterministic_actions, load_policy
 def main() -> None:
     torch.set_num_threads(1)
     actor, cfg, _ = load_policy("src/astrostab/assets/policies/stabilize.pt")
-    args = sys.argv[1:]
+    argv = sys.argv[1:]
+    fb_scale = float(argv.pop(argv.index("--fb-scale") + 1)) if "--fb-scale" in argv else 1.0
+    impratio = float(argv.pop(argv.index("--impratio") + 1)) if "--impratio" in argv else None
+    cone = argv.pop(argv.index("--cone") + 1) if "--cone" in argv else cfg.env.sim.cone
+    args = [a for a in argv if a not in ("--teacher", "--zero", "--fb-scale", "--no-table", "--impratio", "--cone")]
+    mode = "teacher" if "--teacher" in sys.argv else "zero" if "--zero" in sys.argv else "student"
+    payload = torch.load("src/astrostab/assets/policies/stabilize.pt", weights_only=True)
+    tc = cfg.teacher
+    max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
+    table = payload["teacher_table"] * (0.0 if "--no-table" in argv else 1.0)
+    teacher = TiltTable(table, tc.bin_deg, max_deg, fb_scale * payload["teacher_feedback"],
+                        tc.feedback_damping_s, by_start=True)
     kd = float(args[args.index("--kd") + 1]) if "--kd" in args else 1.0
     scales = [float(x) for x in (args[: args.index("--kd")] if "--kd" in args else args)]
     for scale in scales:
         env_cfg = eval_env_cfg(cfg.env)
         env_cfg.domain.friction_scale, env_cfg.domain.kd_scale = (scale, scale), (kd, kd)
+        env_cfg.sim.cone = cone
         env = make_env(cfg.task, cfg=env_cfg, num_envs=100, seed=1)
         env.curriculum.pin("final")
+        if impratio is not None:
+            for m in [env.sim.model, *(getattr(env.sim, "_models", None) or [])]:  # per-world copies too
+                m.opt.impratio = impratio
         obs, _ = env.reset()
         p, n = env.curriculum.params, env.num_envs
         ended = torch.zeros(n, dtype=torch.bool)
@@ -40,14 +60,20 @@ def main() -> None:
                 last[k][:, t % 100] = torch.where(ended, last[k][:, t % 100], x)
             for buf, x in ((vel, s.base_lin_vel), (pos, s.base_pos)):
                 buf[:, t % 100] = torch.where(ended[:, None], buf[:, t % 100], x)
-            obs, _, dones, _ = env.step(deterministic_actions(actor, obs))
+            if mode == "student":
+                act = deterministic_actions(actor, obs)
+            elif mode == "teacher":
+                act = teacher.act(env.state, env.start_quat)
+            else:
+                act = torch.zeros(n, env.num_actions)
+            obs, _, dones, _ = env.step(act)
             first = dones & ~ended
             reason[first] = env.reason[first]
             ended |= dones
             if bool(ended.all()):
                 break
         out = reason == REASONS.index("time_out")
-        print(f"friction x{scale}, kd x{kd}: {int((reason == REASONS.index('success')).sum())}/{n} success, "
+        print(f"{mode} (fb x{fb_scale}{', no table' if '--no-table' in argv else ''}), friction x{scale}, kd x{kd}, {cone} cone{'' if impratio is None else f', impratio {impratio}'}: {int((reason == REASONS.index('success')).sum())}/{n} success, "
               f"{int(out.sum())} time-outs; thresholds v {p.lin_vel_min_mps} m/s, att {p.attitude_min_deg} deg, "
               f"w {p.ang_vel_min_radps} rad/s", flush=True)
         if bool(out.any()):

@@ -68,14 +68,22 @@ CAPSULE_INTERIOR_M = (4.0, 1.5, 1.8)
 """Paper Section 4: capsule interior L x W x H in metres, centred on the world origin."""
 
 
-def load_model(xml_path: str | Path = SCENE_XML, timestep_s: float | None = None) -> mujoco.MjModel:
-    """Compile the robot-plus-capsule scene; `timestep_s` overrides the 1 ms of the paper."""
+CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+"""MuJoCo's friction cones by the name `SimCfg.cone` gives them."""
+
+
+def load_model(xml_path: str | Path = SCENE_XML, timestep_s: float | None = None,
+               cone: str | None = None) -> mujoco.MjModel:
+    """Compile the robot-plus-capsule scene; `timestep_s` overrides the 1 ms of the paper, `cone` the scene's
+    friction cone (a name of `CONES`)."""
     path = Path(xml_path)
     if not path.is_file():
         raise FileNotFoundError(f"model file {path} does not exist")
     model = mujoco.MjModel.from_xml_path(str(path))
     if timestep_s is not None:
         model.opt.timestep = timestep_s
+    if cone is not None:
+        model.opt.cone = CONES[cone]
     return model
 
 
@@ -83,16 +91,19 @@ HOME_KEY = "home"
 """Keyframe that `export_xml` adds: `nominal_qpos` at rest, targets at mid-range (the env's start centre)."""
 
 
-def export_xml(path: str | Path, timestep_s: float | None = None) -> Path:
+def export_xml(path: str | Path, timestep_s: float | None = None, cone: str | None = None) -> Path:
     """Write the complete robot-plus-capsule MJCF as one self-contained file (includes inlined).
 
-    `timestep_s` overrides the 1 ms physics step (write the step a policy was trained with). The file gets a
+    `timestep_s` overrides the 1 ms physics step and `cone` the friction cone (write those a policy was trained
+    with). The file gets a
     keyframe `home`: the nominal pose (`nominal_qpos`), at rest, with the actuator targets at that pose, which
     touches nothing (the reference pose qpos0, all hinges at 0, puts both feet 2 cm into the floor).
     """
     spec = mujoco.MjSpec.from_file(str(SCENE_XML))
     if timestep_s is not None:
         spec.option.timestep = timestep_s
+    if cone is not None:
+        spec.option.cone = CONES[cone]
     model = spec.compile()
     index = resolve_index(model)
     spec.add_key(name=HOME_KEY, qpos=nominal_qpos(model, index).tolist(), ctrl=index.joint_mid.tolist())

@@ -8,7 +8,7 @@
 -->
 <mujoco model="astrostab_capsule">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.001" gravity="0 0 0" integrator="implicitfast" cone="pyramidal"
+  <option timestep="0.001" gravity="0 0 0" integrator="implicitfast" cone="elliptic"
           solver="Newton" iterations="50" ls_iterations="20" tolerance="1e-8">
     <flag warmstart="enable"/>
   </option>

@@ -22,6 +22,9 @@ class SimCfg:
     """Physics steps per policy step (paper: 100 Hz policy over 1 kHz PD)."""
     num_threads: int = bounded(0, 0, 512)
     """Rollout threads; 0 means one per CPU core."""
+    cone: Literal["pyramidal", "elliptic"] = "elliptic"
+    """MuJoCo's friction cone (ours; the paper's PhysX is silent): `pyramidal`, the scene's before, lets a braced
+    limb creep under a steady load at a speed that grows with the friction coefficient (docs/experiments.md, FC1)."""
     backend: Literal["rollout", "warp"] = "rollout"
     """Simulation backend (astrostab.sim.BACKENDS): `rollout` = native MuJoCo stepped by mujoco.rollout on CPU
     threads; `warp` = MuJoCo Warp on the env's device (a CUDA GPU or Warp's CPU device; astrostab[warp])."""

@@ -73,7 +73,7 @@ class AstroEnv(BatchedEnv):
                                            "critic": (oc.critic_frames, self.frame_dims[1])})
         self.num_actions = NUM_JOINTS
         self.seed = seed
-        self.model = load_model(timestep_s=cfg.sim.timestep_s)
+        self.model = load_model(timestep_s=cfg.sim.timestep_s, cone=cfg.sim.cone)
         self.index = resolve_index(self.model)
         self.sim = make_sim(cfg.sim, self.model, self.index, num_envs, device, world_fields=world_fields)
         self.dt = self.sim.dt

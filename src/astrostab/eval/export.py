@@ -191,7 +191,7 @@ def contract(cfg: TrainCfg, obs_dim: int, normalizer: torch.nn.Module | None = N
     if obs_dim != frames * frame_dim:
         raise ValueError(f"actor input has {obs_dim} floats, config says {frames} x {frame_dim}")
     layout = (*FRAME_LAYOUT, GOAL_ROW) if oc.goal else FRAME_LAYOUT
-    model = load_model(timestep_s=sc.timestep_s)
+    model = load_model(timestep_s=sc.timestep_s, cone=sc.cone)
     idx = resolve_index(model)
     policy_dt = sc.timestep_s * sc.substeps
     norm: dict[str, Any] = {"in_graph": False, "statement": "no observation normalization; raw observations go in"}
@@ -241,6 +241,7 @@ def contract(cfg: TrainCfg, obs_dim: int, normalizer: torch.nn.Module | None = N
         "physics": {
             "timestep_s": sc.timestep_s,
             "substeps": sc.substeps,
+            "cone": sc.cone,
             "statement": (
                 "per policy step: set ctrl = q_tar once, then mj_step `substeps` times; the observation reads "
                 "qpos and qvel after the last substep. Training stepped through mujoco.rollout, which starts "
@@ -326,7 +327,8 @@ def export_policy(checkpoint: str | Path, out_dir: str | Path, *, dynamo: bool =
     return {
         "onnx": _write_atomic(out / "policy.onnx", write_onnx),
         "jit": _write_atomic(out / "policy.pt", lambda tmp: jit_model.save(str(tmp))),
-        "mjcf": _write_atomic(out / MJCF_NAME, lambda tmp: export_xml(tmp, timestep_s=cfg.env.sim.timestep_s)),
+        "mjcf": _write_atomic(out / MJCF_NAME, lambda tmp: export_xml(tmp, timestep_s=cfg.env.sim.timestep_s,
+                                                                           cone=cfg.env.sim.cone)),
         "contract": _write_atomic(
             out / "policy_contract.json", lambda tmp: tmp.write_text(json.dumps(doc, indent=2) + "\n")
         ),

@@ -289,12 +289,25 @@ def _pop(data: dict[str, Any], dotted: str) -> tuple[bool, Any]:
     return (True, node.pop(last)) if last in node else (False, None)
 
 
+PHYSICS_BEFORE_KEYS = {"env.sim.cone": "pyramidal"}
+"""Added keys that change the physics: a config saved before one existed trained on the value it names here
+(what the code did then), not on today's default."""
+
+
 def load_train_cfg(data: dict[str, Any], filled: list[str] | None = None) -> TrainCfg:
-    """A TrainCfg from a saved config of any astrostab version: added keys are filled with their defaults,
-    removed keys at their one supported value are dropped, and any other value of a removed key is an error."""
+    """A TrainCfg from a saved config of any astrostab version: added keys are filled with their defaults (those
+    of PHYSICS_BEFORE_KEYS with the value the run had), removed keys at their one supported value are dropped, and
+    any other value of a removed key is an error."""
     import copy
 
     data = copy.deepcopy(data)
+    for dotted, before in PHYSICS_BEFORE_KEYS.items():
+        *path, last = dotted.split(".")
+        node = data
+        for part in path:
+            node = node.get(part) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.setdefault(last, before)
     found, mode = _pop(data, "env.target_attitude")
     if found:
         if mode not in TARGET_ATTITUDE_TASKS:
