@@ -193,11 +193,12 @@ def test_mjcf_beside_the_onnx_is_the_trained_model(exports):
         np.testing.assert_array_equal(j["torque_limit"], m.actuator_forcerange[:, 1])
 
 
-def test_shipped_policies_keep_the_cone_they_trained_on(exports):
-    """Saved before `SimCfg.cone` existed, they trained on the pyramidal cone; a new run has the default."""
+def test_each_policy_exports_the_cone_it_trained_on(exports):
+    """`reorient.pt` trained on the pyramidal cone (before `SimCfg.cone`), `stabilize.pt` and a new run on the
+    default elliptic one."""
     cones = {name: json.loads((out / "policy_contract.json").read_text())["physics"]["cone"]
              for name, (_, out) in exports.items()}
-    assert cones == {"start": "pyramidal", "cpu": "pyramidal", "absolute": "elliptic"}
+    assert cones == {"start": "elliptic", "cpu": "pyramidal", "absolute": "elliptic"}
 
 
 def test_a_model_of_another_cone_is_refused(exports):

@@ -73,9 +73,10 @@ def main() -> None:
             if bool(ended.all()):
                 break
         out = reason == REASONS.index("time_out")
+        ends = {REASONS[i]: int((reason == i).sum()) for i in range(len(REASONS)) if int((reason == i).sum())}
         print(f"{mode} (fb x{fb_scale}{', no table' if '--no-table' in argv else ''}), friction x{scale}, kd x{kd}, {cone} cone{'' if impratio is None else f', impratio {impratio}'}: {int((reason == REASONS.index('success')).sum())}/{n} success, "
               f"{int(out.sum())} time-outs; thresholds v {p.lin_vel_min_mps} m/s, att {p.attitude_min_deg} deg, "
-              f"w {p.ang_vel_min_radps} rad/s", flush=True)
+              f"w {p.ang_vel_min_radps} rad/s; ends {ends}", flush=True)
         if bool(out.any()):
             v, att, w = (last[k][out].mean(dim=1) for k in ("v", "att", "w"))
             print(f"  time-outs, last second's mean: v {v.median():.4f} m/s "
