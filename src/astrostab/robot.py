@@ -95,9 +95,9 @@ def export_xml(path: str | Path, timestep_s: float | None = None, cone: str | No
     """Write the complete robot-plus-capsule MJCF as one self-contained file (includes inlined).
 
     `timestep_s` overrides the 1 ms physics step and `cone` the friction cone (write those a policy was trained
-    with). The file gets a
-    keyframe `home`: the nominal pose (`nominal_qpos`), at rest, with the actuator targets at that pose, which
-    touches nothing (the reference pose qpos0, all hinges at 0, puts both feet 2 cm into the floor).
+    with). The file gets a keyframe `home`: the nominal pose (`nominal_qpos`), at rest, with the actuator targets
+    at that pose, which touches nothing (the reference pose qpos0, all hinges at 0, puts both feet 2 cm into the
+    floor).
     """
     spec = mujoco.MjSpec.from_file(str(SCENE_XML))
     if timestep_s is not None:
