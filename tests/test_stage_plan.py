@@ -35,8 +35,11 @@ def test_the_plan_lists_the_parts_the_task_runs_in_order_with_an_estimate(task, 
     plan = teacher.plan(cfg)
     assert [p.name for p in plan] == parts
     search = next(p for p in plan if p.name == "search")
-    # 2 axes x 2 bins, each 1 CEM round plus its held-out check (1 start of the brace, 1 of the offset)
+    # 2 axes x 2 bins, each 1 CEM round of 2 worlds' pairs plus its held-out check (1 start of the brace, 1 of
+    # the offset): 16 episodes, 8 env-fulls
     assert (search.batches, search.worlds, search.steps) == (4 * 2, 2, 600)
+    assert "~16 episodes of <= 600 steps streamed through 2 worlds" in teacher.describe_plan(
+        cfg, plan, {p.name: 1.0 for p in plan})
     seconds = {p.name: 1.0 for p in plan}
     text = teacher.describe_plan(cfg, plan, seconds)
     assert f"total        ~0:{len(parts):02d} expected" in text and "teacher.scale" in text
@@ -52,7 +55,9 @@ def test_the_estimate_is_each_parts_env_steps_times_a_measured_step_time(monkeyp
     ident = next(p for p in plan if p.name == "identify")
     assert est["identify"] == pytest.approx(ident.batches * ident.steps * 1e-3 * ident.worlds)
     refine = next(p for p in plan if p.name == "refine")
-    assert est["refine"] == pytest.approx(refine.batches * refine.share * refine.steps * 1e-3 * refine.worlds)
+    assert refine.length == teacher.stage.EPISODE_SHARE < 1.0 == ident.length, "searched pairs are streamed"
+    assert est["refine"] == pytest.approx(refine.batches * refine.share * refine.length * refine.steps * 1e-3
+                                          * refine.worlds)
 
 
 @pytest.mark.teacher_stage
@@ -86,22 +91,22 @@ def test_a_run_killed_inside_the_stage_resumes_to_the_student_of_an_uninterrupte
     assert main(["train", "--num-envs", "8", "--iterations", "2", "--run-dir", str(whole), "--stage", "ppo"]) == 0
     shutil.copytree(whole, killed)
     assert main(["train", "--resume", str(whole)]) == 0
-    real_save = teacher.search.save_table
+    real_save = teacher.search.save_checkpoint
 
-    def kill_after_first_bin(*args, **kwargs):
+    def kill_after_first_round(*args, **kwargs):
         real_save(*args, **kwargs)
-        raise KeyboardInterrupt  # Ctrl-C as bin 0's result is on disk
+        raise KeyboardInterrupt  # Ctrl-C as the search's first CEM round is on disk
 
-    monkeypatch.setattr("astrostab.teacher.search.save_table", kill_after_first_bin)
+    monkeypatch.setattr("astrostab.teacher.search.save_checkpoint", kill_after_first_round)
     capsys.readouterr()
     assert main(["train", "--resume", str(killed)]) == 130
     assert "--resume" in capsys.readouterr().err
-    assert teacher.load_table(killed / teacher.TABLE_FILE).done == [0]
+    assert (killed / teacher.search.STATE_FILE).is_file() and not (killed / teacher.TABLE_FILE).exists()
     assert not (killed / teacher.STUDENT_FILE).exists()
-    monkeypatch.setattr("astrostab.teacher.search.save_table", real_save)
+    monkeypatch.setattr("astrostab.teacher.search.save_checkpoint", real_save)
     assert main(["train", "--resume", str(killed)]) == 0
     out = capsys.readouterr().out
-    assert "teacher: bin 0 (" not in out and "teacher: bin 1 (" in out, "the stage goes on from its saved bins"
+    assert "teacher: search round 1/" not in out and "teacher: bin 0 (" in out, "the stage goes on from its round"
     a, b = (torch.load(r / teacher.STUDENT_FILE, weights_only=True) for r in (whole, killed))
     assert torch.equal(a["teacher_table"], b["teacher_table"])
     assert all(torch.equal(a["actor_state_dict"][k], b["actor_state_dict"][k]) for k in a["actor_state_dict"])

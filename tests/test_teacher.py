@@ -145,7 +145,7 @@ def test_train_runs_the_teacher_stage_after_ppo(tmp_path):
 def _synthetic_search(monkeypatch, tmp_path, stop_after: int | None = None, mirror_target: bool = False):
     """search_table on a made-up pool (20 starts rolled -10 deg, 20 rolled +10 deg) and a made-up rollout whose
     fitness is -|a - target of the start's bin|^2: CEM must find bin 0's target; bin 1's target is the brace, or
-    with mirror_target the mirror image of bin 0's."""
+    with mirror_target the mirror image of bin 0's. With stop_after, the run is killed at that log line."""
     cfg = apply_overrides(cpu(), ["teacher.axes=0,", "teacher.bin_deg=25", "teacher.population=32",
                                   "teacher.starts_per_candidate=1", "teacher.rounds=40", "teacher.elite=6",
                                   "teacher.init_std=0.3", "teacher.validation_starts=4", "teacher.refine_below=0"])
@@ -157,61 +157,70 @@ def _synthetic_search(monkeypatch, tmp_path, stop_after: int | None = None, mirr
     if mirror_target:
         target[1] = target[0][list(MIRROR_PERM)] * torch.tensor(MIRROR_SIGN)
 
-    def hold(env, q, v, actions, loop=None):
+    def run_held(env, q, v, actions, loop=None):
         assert loop is None, "stabilize searches open loop"
-        assert q.shape[0] == env.num_envs == 32, "every batch fills the search env (padded validation included)"
+        assert env.num_envs == 32 and len(q) == len(actions), "any number of pairs through the search env"
         b = teacher.attitude_bin(q[:, 3:7].float(), 25.0, 25.0, 2)
         fit = -((actions - target[b]) ** 2).sum(1)
         return fit > -0.5, fit
 
     monkeypatch.setattr("astrostab.teacher.search.draw_pool",
                         lambda env, n: (pool_q, torch.zeros(40, 32, dtype=torch.float64)))
-    monkeypatch.setattr("astrostab.teacher.rollouts.hold", hold)
+    monkeypatch.setattr("astrostab.teacher.search.run_held", run_held)
     path = tmp_path / teacher.TABLE_FILE
     seen = []
 
     def log(msg):
         seen.append(msg)
         if stop_after is not None and len(seen) == stop_after:
-            raise KeyboardInterrupt  # a kill between two bins
+            raise KeyboardInterrupt  # a kill after this line's work is saved
 
     return cfg, path, log, seen
 
 
-_plain_wins = teacher.wins_of
+_plain_held_wins = teacher.search._held_wins
 
 
-def _wins_unless_bin_1_searched(wins):
-    """Make bin 1's validation refuse its own CEM result (the brace is kept), as a bad search would."""
+def _refuse_bin_1_once(monkeypatch):
+    """Make bin 1's first validation refuse its own CEM result (the brace is kept), as a bad search would."""
     calls = []
 
-    def patched(env, q, v, actions, loop=None):
-        won = wins(env, q, v, actions, loop)
+    def patched(sr, cands, loop=None):
+        wins = _plain_held_wins(sr, cands, loop)
         calls.append(1)
-        if len(calls) == 2:  # bin 1's validation: its offset loses
-            won[: len(won) // 2] = False
-        return won
+        if len(calls) == 1:  # the search's validation: bin 1's offset loses
+            wins = [0 if b == 1 and bool(a.any()) else w for (b, a), w in zip(cands, wins, strict=True)]
+        return wins
 
-    return patched
+    monkeypatch.setattr("astrostab.teacher.search._held_wins", patched)
+
+
+def _rounds(seen):
+    return [m for m in seen if " round " in m]
 
 
 def test_search_table_finds_each_bins_offset_keeps_the_brace_where_it_is_as_good_and_resumes_exactly(
         monkeypatch, tmp_path):
     cfg, path, log, seen = _synthetic_search(monkeypatch, tmp_path)
     table = teacher.search_table(cfg, path, seed=3, log=log).offsets
-    assert len(seen) == 4 and "held-out starts: offset 4/4, brace 0/4" in seen[0]
-    assert "own offset 4/4, mirror of bin 1 0/4" in seen[2] and "(kept)" not in seen[2] + seen[3], seen
+    rest = [m for m in seen if m not in _rounds(seen)]
+    assert len(_rounds(seen)) == 40 and "search round 40/40 of 2 bins" in seen[39], "both bins' rounds in lockstep"
+    assert len(rest) == 4 and "held-out starts: offset 4/4, brace 0/4" in rest[0]
+    assert "own offset 4/4, mirror of bin 1 0/4" in rest[2] and "(kept)" not in rest[2] + rest[3], seen
     assert float((table[0] - 0.3).abs().max()) < 0.15, table[0]
     assert torch.equal(table[1], torch.zeros(26)), "bin 1's brace ties the offset on held-out starts: the brace"
     assert torch.equal(table[2:], torch.zeros(4, 26)), "axes not searched keep the brace"
+    assert not (tmp_path / teacher.search.STATE_FILE).exists(), "the CEM's state goes once the table is done"
 
     killed = tmp_path / "killed"
     killed.mkdir()
-    cfg, path2, log2, _ = _synthetic_search(monkeypatch, killed, stop_after=1)
+    cfg, path2, log2, _ = _synthetic_search(monkeypatch, killed, stop_after=7)
     with pytest.raises(KeyboardInterrupt):
         teacher.search_table(cfg, path2, seed=3, log=log2)
-    assert teacher.load_table(path2).done == [0], "the first bin was saved before the kill"
-    resumed = teacher.search_table(cfg, path2, seed=3, log=lambda m: None).offsets
+    assert not path2.exists() and (killed / teacher.search.STATE_FILE).is_file(), "round 7's state was saved"
+    seen2 = []
+    resumed = teacher.search_table(cfg, path2, seed=3, log=seen2.append).offsets
+    assert "search round 8/40" in seen2[0], "the search goes on from its saved round"
     assert torch.equal(resumed, table), "a resumed search gives the uninterrupted table"
     assert teacher.load_table(path2).mirrored, "the mirror pass is recorded"
 
@@ -219,7 +228,7 @@ def test_search_table_finds_each_bins_offset_keeps_the_brace_where_it_is_as_good
     unmirrored.mkdir()
     cfg, path3, log3, seen3 = _synthetic_search(monkeypatch, unmirrored)
     teacher.search_table(apply_overrides(cfg, ["teacher.mirror=false"]), path3, seed=3, log=log3)
-    assert not teacher.load_table(path3).mirrored and len(seen3) == 2
+    assert not teacher.load_table(path3).mirrored and len(seen3) == 42
     seen3.clear()
     assert torch.equal(teacher.search_table(cfg, path3, seed=3, log=log3).offsets, table)
     assert len(seen3) == 2 and all("mirror of bin" in m for m in seen3), "a searched table gets the pass alone"
@@ -228,10 +237,10 @@ def test_search_table_finds_each_bins_offset_keeps_the_brace_where_it_is_as_good
 def test_the_mirror_pass_gives_a_bin_its_partners_mirrored_offset_where_that_wins_more(monkeypatch, tmp_path):
     """Bin 1's own search result is refused (as a bad search's would be); the mirror of bin 0's offset wins."""
     cfg, path, log, seen = _synthetic_search(monkeypatch, tmp_path, mirror_target=True)
-    monkeypatch.setattr("astrostab.teacher.search.wins_of", _wins_unless_bin_1_searched(teacher.wins_of))
+    _refuse_bin_1_once(monkeypatch)
     table = teacher.search_table(cfg, path, seed=3, log=log).offsets
     want = table[0][list(MIRROR_PERM)] * torch.tensor(MIRROR_SIGN)
-    assert "(kept)" in seen[3] and torch.equal(table[1], want) and not torch.equal(want, torch.zeros(26)), seen
+    assert "(kept)" in seen[-1] and torch.equal(table[1], want) and not torch.equal(want, torch.zeros(26)), seen
     assert torch.equal(teacher.load_table(path).searched[1], torch.zeros(26)), "the search's own result is kept too"
     seen.clear()
     assert torch.equal(teacher.search_table(cfg, path, seed=3, log=log).offsets, table) and not seen, \
@@ -245,27 +254,53 @@ def test_refinement_searches_a_weak_bin_again_from_its_offset_and_resumes_exactl
         cfg, path, log, seen = _synthetic_search(monkeypatch, tmp, stop_after=stop_after, mirror_target=True)
         cfg = apply_overrides(cfg, ["teacher.refine_below=0.9", "teacher.refine_rounds=40",
                                     "teacher.refine_starts=1", "teacher.mirror=false"])
-        monkeypatch.setattr("astrostab.teacher.search.wins_of", _wins_unless_bin_1_searched(_plain_wins))
+        _refuse_bin_1_once(monkeypatch)
         return cfg, path, log, seen
 
     cfg, path, log, seen = run(tmp_path)
     table = teacher.search_table(cfg, path, seed=3, log=log).offsets
-    assert "bin 1 refined; held-out starts: refined 4/4, searched 0/4 (kept)" in seen[2], seen
+    refines = [m for m in seen if "refine round" in m]
+    assert len(refines) == 40 and "of 1 bins" in refines[0], "bin 0 wins all its held-out starts: not refined"
+    assert "bin 1 refined; held-out starts: refined 4/4, searched 0/4 (kept)" in seen[-1], seen
     target = torch.full((26,), 0.3)[list(MIRROR_PERM)] * torch.tensor(MIRROR_SIGN)
     assert float((table[1] - target).abs().max()) < 0.15, table[1]
-    assert len(seen) == 3, "bin 0 wins all its held-out starts: not refined"
     saved = teacher.load_table(path)
     assert saved.refined == [0, 1] and saved.held_wins[:2].tolist() == [4, 4]
 
     killed = tmp_path / "killed"
     killed.mkdir()
-    cfg, path2, log2, _ = run(killed, stop_after=3)
+    cfg, path2, log2, _ = run(killed, stop_after=40 + 2 + 10)  # the search, its two bins, 10 refinement rounds
     with pytest.raises(KeyboardInterrupt):
         teacher.search_table(cfg, path2, seed=3, log=log2)
-    assert teacher.load_table(path2).refined == [0], "killed during bin 1's refinement, before it was saved"
-    # bin 1's search result is in the file: no more refusals
-    monkeypatch.setattr("astrostab.teacher.search.wins_of", _plain_wins)
-    assert torch.equal(teacher.search_table(cfg, path2, seed=3, log=lambda m: None).offsets, table)
+    assert teacher.load_table(path2).refined == [], "killed during bin 1's refinement, before it was saved"
+    monkeypatch.setattr("astrostab.teacher.search._held_wins", _plain_held_wins)  # bin 1's search is on file
+    seen2 = []
+    assert torch.equal(teacher.search_table(cfg, path2, seed=3, log=seen2.append).offsets, table)
+    assert "refine round 11/40 of 1 bins" in seen2[0], "the refinement goes on from its saved round"
+
+
+def test_streamed_rollouts_score_every_pair_as_one_batch_of_first_episodes_does():
+    """More pairs than worlds, streamed (a world takes the next pair when its episode ends), give each pair the
+    won and fitness bits that a batch holding every pair at once gives, open loop and with the feedback."""
+    from astrostab.tasks import make_env
+
+    cfg = cpu()
+    one = make_env("stabilize", cfg=cfg.env, num_envs=6, seed=4)
+    few = make_env("stabilize", cfg=cfg.env, num_envs=2, seed=4)
+    try:
+        for e in (one, few):
+            e.curriculum.pin("final")
+        q, v = teacher.rollouts.draw_pool(one, 6)
+        a = 0.3 * torch.randn(6, one.num_actions, generator=torch.Generator().manual_seed(0))
+        loop = (0.2 * torch.randn(26, 3, generator=torch.Generator().manual_seed(1)), 0.3)
+        for lp in (None, loop):
+            one.hold_starts(q, v)
+            want = teacher.first_episodes(one, teacher.closed_loop(one, a, lp))
+            got = teacher.run_held(few, q, v, a, lp)
+            assert torch.equal(got[0], want[0]) and torch.equal(got[1], want[1]), (got, want)
+    finally:
+        one.close()
+        few.close()
 
 
 def test_mirror_negates_exactly_the_joints_whose_axis_a_reflection_y_to_minus_y_reverses():

@@ -412,6 +412,17 @@ class AstroEnv(BatchedEnv):
         q, v = qpos.to(torch.float64).clone(), qvel.to(torch.float64).clone()
         self._held_starts = (q, v, self._probe(q, v))
 
+    def hold_starts_at(self, ids: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor) -> None:
+        """Change the held starts of envs `ids` alone (k,), to (k, nq) / (k, nv): a planner streaming starts
+        through the envs gives a world its next start without probing every world's."""
+        if self._held_starts is None:
+            raise ValueError("hold_starts_at: no held starts to change; call hold_starts first")
+        q, v, sn = self._held_starts
+        ids_np = ids.cpu().numpy()
+        qq, vv = qpos.to(torch.float64), qvel.to(torch.float64)
+        q[ids_np], v[ids_np] = qq, vv
+        sn[ids_np] = self._probe(qq, vv)
+
     def _sample_contact_free(self, k: int) -> tuple[torch.Tensor, torch.Tensor, np.ndarray, torch.Tensor | None]:
         """Sample k starts; also return the sensors at the accepted starts (k, nsensordata) and, for a task with
         a goal, each start's goal point (k, 3), world frame."""

@@ -1,4 +1,4 @@
-"""Batched rollouts from held starts: each env's first episode under a constant action or a closed loop."""
+"""Batched rollouts from held starts: each start's first episode under a constant action or a closed loop."""
 
 from __future__ import annotations
 
@@ -92,17 +92,50 @@ def hold(env: AstroEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor,
     return first_episodes(env, closed_loop(env, actions, loop))
 
 def run_held(env: AstroEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor, loop: Loop | None = None
-         ) -> tuple[torch.Tensor, torch.Tensor]:
-    """(won, fitness) of any number of (start, constant action) pairs, in batches that fill the env."""
-    k, won, fit = env.num_envs, [], []
-    for s in range(0, len(q), k):
-        qq, vv, aa = q[s : s + k], v[s : s + k], actions[s : s + k]
-        pad = k - len(qq)
-        w, f = hold(env, torch.cat([qq, qq[:1].expand(pad, -1)]), torch.cat([vv, vv[:1].expand(pad, -1)]),
-                     torch.cat([aa, aa[:1].expand(pad, -1)]), loop)
-        won.append(w[: len(qq)])
-        fit.append(f[: len(qq)])
-    return torch.cat(won), torch.cat(fit)
+             ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(won, fitness) of any number of (start, constant action) pairs, as `first_episodes` scores them, streamed
+    through the env: a world whose first episode ends takes the next pair at once, so that no world idles until
+    the slowest episode of a batch ends (about half the world-steps of fixed batches, docs/experiments.md SP1)."""
+    n, k = len(q), env.num_envs
+    slot = torch.arange(k)  # the pair each world runs, -1 once no pair is left for it
+    slot[slot >= n] = -1
+    rows = torch.arange(k) % n  # worlds beyond the pairs hold copies and count for nothing
+    act = actions[rows].clone()
+    env.hold_starts(q[rows], v[rows])
+    obs, _ = env.reset()
+    policy = closed_loop(env, act, loop)
+    p, s = env.curriculum.params, env.state
+    v_min, th_min, w_min = p.lin_vel_min_mps, math.radians(p.attitude_min_deg), p.ang_vel_min_radps
+    won, fit = torch.zeros(n, dtype=torch.bool), torch.zeros(n)
+    closest, calm = torch.full((k,), math.inf), torch.zeros(k, dtype=torch.long)
+    length = torch.zeros(k, dtype=torch.long)
+    nxt = min(n, k)
+    while bool((slot >= 0).any()):
+        obs, _, dones, _ = env.step(policy(obs) if callable(policy) else policy)
+        length += 1
+        live = slot >= 0
+        now = torch.stack([s.lin_speed / v_min, s.attitude_error / th_min, s.ang_speed / w_min], -1).amax(-1)
+        closest = torch.where(live, torch.minimum(closest, now), closest)
+        calm = torch.where(live, torch.maximum(calm, env.stable_steps), calm)
+        ended = (dones & live).nonzero().squeeze(-1)
+        if ended.numel() == 0:
+            continue
+        pair = slot[ended]
+        w = env.reason[ended] == SUCCESS
+        f = -torch.log(closest[ended]) + calm[ended].clamp_max(env.dwell_steps) / env.dwell_steps
+        won[pair] = w
+        fit[pair] = torch.where(w, 11.0 - length[ended].float() / env.max_episode_length, f)
+        closest[ended], calm[ended], length[ended] = math.inf, 0, 0
+        take = ended[: max(0, min(len(ended), n - nxt))]
+        slot[ended[len(take):]] = -1
+        if len(take):
+            new = torch.arange(nxt, nxt + len(take))
+            nxt += len(take)
+            slot[take], act[take] = new, actions[new]
+            env.hold_starts_at(take, q[new], v[new])
+            env.reset_envs(take)
+            obs = env.get_observations()
+    return won, fit
 
 def wins_of(env: AstroEnv, q: torch.Tensor, v: torch.Tensor, actions: torch.Tensor,
           loop: Loop | None = None) -> torch.Tensor:

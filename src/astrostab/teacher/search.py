@@ -11,11 +11,14 @@ import torch
 
 from astrostab.envs import AstroEnv
 from astrostab.robot import MIRROR_PERM, MIRROR_SIGN, NUM_JOINTS
-from astrostab.teacher.rollouts import METER, draw_pool, run_held, wins_of
+from astrostab.teacher.rollouts import METER, draw_pool, run_held
 from astrostab.teacher.table import Loop, TiltTable, attitude_bin, bins_per_axis, load_table, mirror_partner, save_table
+from astrostab.train.checkpoint import load_checkpoint, save_checkpoint
 from astrostab.train.config import TeacherCfg, TrainCfg
 
 TABLE_FILE = "teacher_table.npz"
+STATE_FILE = "teacher_search.pt"
+"""The CEM's state after its last finished round, beside the table (removed when the passes are done)."""
 
 def _split(pool_bin: torch.Tensor, b: int, seed: int, cap: int) -> tuple[torch.Generator, torch.Tensor, torch.Tensor]:
     """Bin b's own generator, its held-out validation starts and its search starts (pool indices)."""
@@ -24,22 +27,6 @@ def _split(pool_bin: torch.Tensor, b: int, seed: int, cap: int) -> tuple[torch.G
     idx = idx[torch.randperm(len(idx), generator=gen)]
     m = min(cap, len(idx) // 2)
     return gen, idx[:m], idx[m:]
-
-def _cem(env: AstroEnv, pool: tuple[torch.Tensor, torch.Tensor], idx: torch.Tensor, mean: torch.Tensor,
-         tc: TeacherCfg, rounds: int, per: int, gen: torch.Generator, loop: Loop | None = None) -> torch.Tensor:
-    """CEM over one constant offset: each round holds `population` candidates on the same `per` starts of idx."""
-    pop = tc.population
-    std = torch.full_like(mean, tc.init_std)
-    for _ in range(rounds):
-        cand = (mean + std * torch.randn(pop, len(mean), generator=gen)).clamp(-1.0, 1.0)
-        cand[0] = mean
-        starts = idx[torch.randint(len(idx), (per,), generator=gen)]
-        _, fit = run_held(env, pool[0][starts].repeat(pop, 1), pool[1][starts].repeat(pop, 1),
-                      cand.repeat_interleave(per, 0), loop)
-        elite = cand[fit.view(pop, per).mean(1).argsort(descending=True)[: tc.elite]]
-        spread = elite.std(0) if len(elite) > 1 else torch.zeros_like(mean)
-        mean, std = elite.mean(0), spread.clamp_min(tc.min_std)
-    return mean
 
 class _Search(NamedTuple):
     env: AstroEnv
@@ -56,50 +43,95 @@ def _search_setup(cfg: TrainCfg, seed: int, max_deg: float, nb: int, bins: list[
     cap = min(tc.validation_starts, env.num_envs // 2)
     return _Search(env, pool, {b: _split(pool_bin, b, seed, cap) for b in bins})
 
-def _held_wins(sr: _Search, bins: list[int], offsets: torch.Tensor, loop: Loop | None = None) -> list[int]:
-    """Held-out starts each bin's offset wins, all bins in one batched go."""
-    held = [sr.splits[b][1] for b in bins]
+class _Job(NamedTuple):
+    """One bin's CEM: the starts it draws from, and its mean, std and generator after the rounds run so far."""
+
+    idx: torch.Tensor
+    mean: torch.Tensor
+    std: torch.Tensor
+    gen: torch.Generator
+
+
+def _cem_round(sr: _Search, jobs: dict[int, _Job], tc: TeacherCfg, per: int, loop: Loop | None) -> dict[int, _Job]:
+    """One CEM round of every job in one stream of rollouts: each job holds `population` candidates (candidate 0
+    its mean) on the same `per` starts of its idx, drawn from its own generator, so a bin's draws do not depend on
+    which other bins share the round."""
+    pop, qs, vs, acts, cands = tc.population, [], [], [], {}
+    for b, j in jobs.items():
+        cand = (j.mean + j.std * torch.randn(pop, len(j.mean), generator=j.gen)).clamp(-1.0, 1.0)
+        cand[0] = j.mean
+        starts = j.idx[torch.randint(len(j.idx), (per,), generator=j.gen)]
+        qs.append(sr.pool[0][starts].repeat(pop, 1))
+        vs.append(sr.pool[1][starts].repeat(pop, 1))
+        acts.append(cand.repeat_interleave(per, 0))
+        cands[b] = cand
+    _, fit = run_held(sr.env, torch.cat(qs), torch.cat(vs), torch.cat(acts), loop)
+    out = {}
+    for (b, j), f in zip(jobs.items(), fit.split(pop * per), strict=True):
+        elite = cands[b][f.view(pop, per).mean(1).argsort(descending=True)[: tc.elite]]
+        spread = elite.std(0) if len(elite) > 1 else torch.zeros_like(j.mean)
+        out[b] = j._replace(mean=elite.mean(0), std=spread.clamp_min(tc.min_std))
+    return out
+
+
+def _cem_all(sr: _Search, jobs: dict[int, _Job], tc: TeacherCfg, rounds: int, per: int, loop: Loop | None,
+             state: Path, what: str, log: Callable[[str], None], t0: float) -> dict[int, torch.Tensor]:
+    """`rounds` CEM rounds of every job in lockstep, the jobs' state saved to `state` after each round (a rerun
+    with the same jobs continues from it, with the generators where they were): each bin's resulting mean."""
+    done = 0
+    if state.is_file():
+        saved = load_checkpoint(state, ("what", "bins", "round", "mean", "std", "gen"))
+        if saved["what"] == what and saved["bins"] == list(jobs):
+            done = int(saved["round"])
+            for i, b in enumerate(jobs):
+                jobs[b].gen.set_state(saved["gen"][i])
+                jobs[b] = jobs[b]._replace(mean=saved["mean"][i], std=saved["std"][i])
+    for r in range(done, rounds):
+        jobs = _cem_round(sr, jobs, tc, per, loop)
+        save_checkpoint({"what": what, "bins": list(jobs), "round": r + 1,
+                         "mean": torch.stack([j.mean for j in jobs.values()]),
+                         "std": torch.stack([j.std for j in jobs.values()]),
+                         "gen": [j.gen.get_state() for j in jobs.values()]}, state)
+        log(f"teacher: {what} round {r + 1}/{rounds} of {len(jobs)} bins; {time.time() - t0:.0f} s")
+    return {b: j.mean for b, j in jobs.items()}
+
+
+def _held_wins(sr: _Search, cands: list[tuple[int, torch.Tensor]], loop: Loop | None = None) -> list[int]:
+    """Held-out starts of bin b that each (b, offset) wins, every candidate in one stream of rollouts."""
+    held = [sr.splits[b][1] for b, _ in cands]
     h = torch.cat(held)
-    won = wins_of(sr.env, sr.pool[0][h], sr.pool[1][h], torch.cat([offsets[b].expand(len(x), -1)
-                                                               for b, x in zip(bins, held, strict=True)]), loop)
+    acts = torch.cat([a.expand(len(x), -1) for (_, a), x in zip(cands, held, strict=True)])
+    won = run_held(sr.env, sr.pool[0][h], sr.pool[1][h], acts, loop)[0]
     return [int(w.sum()) for w in won.split([len(x) for x in held])]
 
-def _refine(sr: _Search, b: int, offset: torch.Tensor, tc: TeacherCfg, gen: torch.Generator,
-            loop: Loop | None = None) -> tuple[torch.Tensor, int]:
-    """A second, larger CEM of bin b from `offset` on its search starts: (result, held-out starts it wins)."""
-    _, held_out, idx = sr.splits[b]
-    mean = _cem(sr.env, sr.pool, idx, offset.clone(), tc, tc.refine_rounds, tc.refine_starts, gen, loop)
-    return mean, int(wins_of(sr.env, sr.pool[0][held_out], sr.pool[1][held_out], mean.expand(len(held_out), -1),
-                           loop).sum())
 
-def _mirror_pass(env: AstroEnv, offsets: torch.Tensor, pool: tuple[torch.Tensor, torch.Tensor],
-                 held: dict[int, torch.Tensor], nb: int, log: Callable[[str], None], loop: Loop | None = None
-                 ) -> torch.Tensor:
+def _mirror_pass(sr: _Search, offsets: torch.Tensor, bins: list[int], nb: int, log: Callable[[str], None],
+                 loop: Loop | None = None) -> torch.Tensor:
     """Each roll or yaw bin also tries the mirror image of its partner bin's offset on its own held-out starts and
     keeps it if it wins more of them (a search is noisy; the robot and the capsule are mirror-symmetric)."""
     out = offsets.clone()
     perm, sign = list(MIRROR_PERM), torch.tensor(MIRROR_SIGN)
-    for b in sorted(held):
+    tries = []  # (bin, partner) in the order they are logged
+    for b in sorted(bins):
         p = mirror_partner(b, nb)
-        if p is None or p <= b or p not in held:
-            continue
-        for x, y in ((b, p), (p, b)):
-            m = len(held[x])
-            if m == 0:
-                continue
-            cand = torch.stack([offsets[x], offsets[y][perm] * sign]).repeat_interleave(m, 0)
-            q, v = pool[0][held[x]].repeat(2, 1), pool[1][held[x]].repeat(2, 1)
-            own, mirrored = wins_of(env, q, v, cand, loop).view(2, m).sum(1).tolist()
-            if mirrored > own:
-                out[x] = cand[-1]
-            log(f"teacher: bin {x} held-out starts: own offset {own}/{m}, mirror of bin {y} {mirrored}/{m}"
-                + (" (kept)" if mirrored > own else ""))
+        if p is not None and p > b and p in bins:
+            tries += [(x, y) for x, y in ((b, p), (p, b)) if len(sr.splits[x][1])]
+    cands = [c for x, y in tries for c in ((x, offsets[x]), (x, offsets[y][perm] * sign))]
+    wins = _held_wins(sr, cands, loop) if cands else []
+    for i, (x, y) in enumerate(tries):
+        own, mirrored, m = wins[2 * i], wins[2 * i + 1], len(sr.splits[x][1])
+        if mirrored > own:
+            out[x] = cands[2 * i + 1][1]
+        log(f"teacher: bin {x} held-out starts: own offset {own}/{m}, mirror of bin {y} {mirrored}/{m}"
+            + (" (kept)" if mirrored > own else ""))
     return out
+
 
 def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None] = print,
                  loop: Loop | None = None) -> TiltTable:
-    """CEM per attitude bin of the start, each bin's result saved to `path` as it finishes, then the mirror pass (a
-    rerun continues from the file and gives the table an uninterrupted run would: every bin draws from its own
+    """CEM per attitude bin of the start, all bins' rounds in lockstep, then the refinement of weak bins and the
+    mirror pass; the table saved to `path` after each pass and the CEM's state after each round (a rerun
+    continues from the files and gives the table an uninterrupted run would: every bin draws from its own
     generator). With `loop`, every rollout runs the candidate offset with the teacher's feedback on top."""
     tc = cfg.teacher
     max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))  # the final level's range (Table 5)
@@ -127,51 +159,47 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
         save(searched, False)
         return TiltTable(searched, tc.bin_deg, max_deg)
     sr = _search_setup(cfg, seed, max_deg, nb, sorted(set(todo) | set(done)))  # a saved table may have more bins
-    env, pool = sr.env, sr.pool
-    pool_q, pool_v = pool
-    t0 = time.time()
-    for b in todo:
-        if b in done:
-            continue
-        gen, held_out, idx = sr.splits[b]
-        m = len(held_out)
-        if len(idx) == 0:
-            done.append(b)
-            continue
-        mean = _cem(env, pool, idx, torch.zeros(env.num_actions), tc, tc.rounds, tc.starts_per_candidate, gen, loop)
-        kept, note = mean, ""
-        if m:  # the offset must beat the brace on the held-out starts of the bin, else the brace
-            acts = torch.cat([mean.expand(m, -1), torch.zeros(m, env.num_actions)])
-            won = wins_of(env, pool_q[held_out].repeat(2, 1), pool_v[held_out].repeat(2, 1), acts, loop)
-            table_wins, brace_wins = int(won[:m].sum()), int(won[m:].sum())
-            if table_wins <= brace_wins:
-                kept = torch.zeros_like(mean)
-            held_wins[b] = max(table_wins, brace_wins)
-            note = f"; held-out starts: offset {table_wins}/{m}, brace {brace_wins}/{m}"
-        searched[b] = kept
-        done.append(b)
-        save(searched, False)
-        log(f"teacher: bin {b} ({len(idx)} pool starts){note}; {time.time() - t0:.0f} s")
-    splits = sr.splits
+    splits, state, t0 = sr.splits, path.with_name(STATE_FILE), time.time()
+    jobs = {b: _Job(splits[b][2], torch.zeros(NUM_JOINTS), torch.full((NUM_JOINTS,), tc.init_std), splits[b][0])
+            for b in todo if b not in done and len(splits[b][2])}
+    if jobs:
+        means = _cem_all(sr, jobs, tc, tc.rounds, tc.starts_per_candidate, loop, state, "search", log, t0)
+        checked = [b for b in means if len(splits[b][1])]  # the offset must beat the brace on held-out starts
+        wins = _held_wins(sr, [c for b in checked for c in ((b, means[b]), (b, torch.zeros(NUM_JOINTS)))], loop)
+        for b in means:
+            note = ""
+            searched[b] = means[b]
+            if b in checked:
+                m = len(splits[b][1])
+                table_wins, brace_wins = wins[2 * checked.index(b)], wins[2 * checked.index(b) + 1]
+                if table_wins <= brace_wins:
+                    searched[b] = torch.zeros(NUM_JOINTS)
+                held_wins[b] = max(table_wins, brace_wins)
+                note = f"; held-out starts: offset {table_wins}/{m}, brace {brace_wins}/{m}"
+            log(f"teacher: bin {b} ({len(splits[b][2])} pool starts){note}")
+    done = sorted(set(done) | set(todo))
+    save(searched, False)
     unknown = [b for b in refine if held_wins[b] < 0 and len(splits[b][1])]
     if unknown:  # a table searched before the wins were recorded: count them, all bins in one go
-        held_wins[unknown] = torch.tensor(_held_wins(sr, unknown, searched, loop))
-    for b in refine:  # a second, larger CEM where the searched offset wins too few held-out starts
-        _, held_out, idx = splits[b]
-        m = len(held_out)
-        if m and len(idx) and held_wins[b] < tc.refine_below * m:
-            gen = torch.Generator().manual_seed(seed * 1009 + b + 1_000_003)
-            mean, wins = _refine(sr, b, searched[b], tc, gen, loop)
-            log(f"teacher: bin {b} refined; held-out starts: refined {wins}/{m}, searched {int(held_wins[b])}/{m}"
-                + (" (kept)" if wins > held_wins[b] else "") + f"; {time.time() - t0:.0f} s")
-            if wins > held_wins[b]:
-                searched[b], held_wins[b] = mean, wins
-        refined.append(b)
-        save(searched, False)
+        held_wins[unknown] = torch.tensor(_held_wins(sr, [(b, searched[b]) for b in unknown], loop))
+    weak = [b for b in refine if len(splits[b][1]) and len(splits[b][2])
+            and held_wins[b] < tc.refine_below * len(splits[b][1])]
+    if weak:  # a second, larger CEM from the searched offset where it wins too few held-out starts
+        jobs = {b: _Job(splits[b][2], searched[b].clone(), torch.full((NUM_JOINTS,), tc.init_std),
+                        torch.Generator().manual_seed(seed * 1009 + b + 1_000_003)) for b in weak}
+        means = _cem_all(sr, jobs, tc, tc.refine_rounds, tc.refine_starts, loop, state, "refine", log, t0)
+        wins = _held_wins(sr, [(b, means[b]) for b in weak], loop)
+        for b, w in zip(weak, wins, strict=True):
+            log(f"teacher: bin {b} refined; held-out starts: refined {w}/{len(splits[b][1])}, searched "
+                f"{int(held_wins[b])}/{len(splits[b][1])}" + (" (kept)" if w > held_wins[b] else ""))
+            if w > held_wins[b]:
+                searched[b], held_wins[b] = means[b], w
+    refined = sorted(set(refined) | set(refine))
+    save(searched, False)
+    state.unlink(missing_ok=True)
     offsets = searched
     if mirror:  # always from the searched offsets, so a rerun of the pass gives the same table
-        held = {b: splits[b][1] for b in done}
-        offsets = _mirror_pass(env, searched, pool, held, nb, log, loop)
+        offsets = _mirror_pass(sr, searched, done, nb, log, loop)
         save(offsets, True)
-    env.close()
+    sr.env.close()
     return TiltTable(offsets, tc.bin_deg, max_deg)

@@ -78,6 +78,9 @@ class Part:
     steps: int
     share: float = 1.0
     """Expected share of the batches that run (a refinement runs only for the weak bins)."""
+    length: float = 1.0
+    """Expected steps a world runs per batch, as a share of `steps`: streamed rollouts cost their episodes'
+    lengths, not the longest one's."""
 
 
 def plan(cfg: TrainCfg) -> list[Part]:
@@ -94,22 +97,27 @@ def plan(cfg: TrainCfg) -> list[Part]:
         parts.append(Part("identify", f"attitude feedback J on {tc.feedback_starts} starts x {PROBES + 1} probes",
                           1, tc.feedback_starts * (PROBES + 1), PROBE_STEPS))
     if bins:
-        per_bin = tc.rounds + math.ceil(2 * held / worlds)
         loop = " with the feedback in the loop" if tc.feedback_gain > 0.0 else " open loop"
+        pairs = bins * (tc.rounds * worlds + 2 * held)  # CEM rounds, then each offset and the brace held out
         parts.append(Part("search", f"{bins} bins of {tc.bin_deg:g} deg x {tc.rounds} CEM rounds of {tc.population} "
-                          f"candidates x {tc.starts_per_candidate} starts{loop}", bins * per_bin, worlds, ep))
-        refine = tc.refine_rounds * math.ceil(tc.population * tc.refine_starts / worlds) + math.ceil(held / worlds)
+                          f"candidates x {tc.starts_per_candidate} starts{loop}", math.ceil(pairs / worlds), worlds,
+                          ep, length=EPISODE_SHARE))
         if tc.refine_below > 0.0:
+            pairs = bins * (tc.refine_rounds * tc.population * tc.refine_starts + held)
             parts.append(Part("refine", f"weak bins: {tc.refine_rounds} rounds x {tc.refine_starts} starts",
-                              bins * refine, worlds, ep, REFINE_SHARE))
-        pairs = sum(1 for b in range(3 * nb) if b // nb in tc.axes and mirror_partner(b, nb) is not None)
-        if tc.mirror and pairs:
-            parts.append(Part("mirror", f"{pairs} roll/yaw bins try their partner's mirror image",
-                              pairs * math.ceil(2 * held / worlds), worlds, ep))
+                              math.ceil(pairs / worlds), worlds, ep, REFINE_SHARE, EPISODE_SHARE))
+        mirrored = sum(1 for b in range(3 * nb) if b // nb in tc.axes and mirror_partner(b, nb) is not None)
+        if tc.mirror and mirrored:
+            parts.append(Part("mirror", f"{mirrored} roll/yaw bins try their partner's mirror image",
+                              math.ceil(mirrored * 2 * held / worlds), worlds, ep, length=EPISODE_SHARE))
     parts.append(Part("dagger", f"{tc.dagger_rounds + 1} rollouts of {tc.dagger_envs} envs x {tc.dagger_steps} steps",
                       tc.dagger_rounds + 1, tc.dagger_envs, tc.dagger_steps))
     return parts
 
+
+EPISODE_SHARE = 0.6
+"""Mean first episode of a searched pair as a share of the episode limit (the search streams its pairs): 0.47-0.66
+under the shipped teachers with and without CEM noise (research/speed/idle_probe.py, docs/experiments.md SP1)."""
 
 REFINE_SHARE = 0.3
 """Share of the bins a refinement searches again (below `refine_below`): 2 and 3 of 10 in the two
@@ -173,10 +181,10 @@ def dagger_learner_seconds(cfg: TrainCfg, repeats: int = 5) -> float:
 
 
 def estimate(cfg: TrainCfg, parts: list[Part]) -> dict[str, float]:
-    """Seconds each part is expected to take: its env steps (times its expected share) at the braced step time
+    """Seconds each part is expected to take: its env steps (times its expected shares) at the braced step time
     measured for its world count; DAgger adds its learner's passes."""
     cost = {w: step_seconds(cfg, w) for w in sorted({p.worlds for p in parts})}
-    out = {p.name: p.batches * p.share * p.steps * cost[p.worlds] for p in parts}
+    out = {p.name: p.batches * p.share * p.length * p.steps * cost[p.worlds] for p in parts}
     if "dagger" in out:
         out["dagger"] += dagger_learner_seconds(cfg)
     return out
@@ -190,11 +198,12 @@ def describe_plan(cfg: TrainCfg, parts: list[Part], seconds: dict[str, float]) -
     for p in parts:
         share = "" if p.share >= 1.0 else (f" (expected for {p.share:.0%} of them, the weak bins; "
                                            f"<= {_hms(seconds[p.name] / p.share)} if every bin is weak)")
-        lines.append(f"  {p.name:<12} {p.what}: {p.batches} rollouts of {p.worlds} worlds x <= {p.steps} steps, "
-                     f"~{_hms(seconds[p.name])}{share}")
-    bound = sum(seconds[p.name] / p.share for p in parts)
-    lines.append(f"  total        ~{_hms(sum(seconds.values()))} expected (<= {_hms(bound)}; rollouts end early "
-                 "when every world has ended)")
+        size = (f"{p.batches} rollouts of {p.worlds} worlds x <= {p.steps} steps" if p.length >= 1.0 else
+                f"~{p.batches * p.worlds:,} episodes of <= {p.steps} steps streamed through {p.worlds} worlds")
+        lines.append(f"  {p.name:<12} {p.what}: {size}, ~{_hms(seconds[p.name])}{share}")
+    bound = sum(seconds[p.name] / (p.share * p.length) for p in parts)
+    lines.append(f"  total        ~{_hms(sum(seconds.values()))} expected (<= {_hms(bound)} if every episode ran "
+                 f"to its limit; they end on success or failure, ~{EPISODE_SHARE:.0%} of it on average)")
     return "\n".join(lines)
 
 
