@@ -194,11 +194,11 @@ def test_mjcf_beside_the_onnx_is_the_trained_model(exports):
 
 
 def test_each_policy_exports_the_cone_it_trained_on(exports):
-    """`reorient.pt` trained on the pyramidal cone (before `SimCfg.cone`), `stabilize.pt` and a new run on the
-    default elliptic one."""
+    """Both shipped policies and a new run trained on the default elliptic cone (a config saved before
+    `SimCfg.cone` loads as pyramidal: tests/test_config.py)."""
     cones = {name: json.loads((out / "policy_contract.json").read_text())["physics"]["cone"]
              for name, (_, out) in exports.items()}
-    assert cones == {"start": "elliptic", "cpu": "pyramidal", "absolute": "elliptic"}
+    assert cones == {"start": "elliptic", "cpu": "elliptic", "absolute": "elliptic"}
 
 
 def test_a_model_of_another_cone_is_refused(exports):

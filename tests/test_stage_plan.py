@@ -107,6 +107,7 @@ def test_a_run_killed_inside_the_stage_resumes_to_the_student_of_an_uninterrupte
     assert main(["train", "--resume", str(killed)]) == 0
     out = capsys.readouterr().out
     assert "teacher: search round 1/" not in out and "teacher: bin 0 (" in out, "the stage goes on from its round"
+    assert "teacher: identify on disk in" in out and "  identify " not in out, "the plan leaves out what is done"
     a, b = (torch.load(r / teacher.STUDENT_FILE, weights_only=True) for r in (whole, killed))
     assert torch.equal(a["teacher_table"], b["teacher_table"])
     assert all(torch.equal(a["actor_state_dict"][k], b["actor_state_dict"][k]) for k in a["actor_state_dict"])

@@ -211,6 +211,9 @@ def test_search_table_finds_each_bins_offset_keeps_the_brace_where_it_is_as_good
     assert torch.equal(table[1], torch.zeros(26)), "bin 1's brace ties the offset on held-out starts: the brace"
     assert torch.equal(table[2:], torch.zeros(4, 26)), "axes not searched keep the brace"
     assert not (tmp_path / teacher.search.STATE_FILE).exists(), "the CEM's state goes once the table is done"
+    assert teacher.search.table_done(cfg, path), "the stage's plan leaves a finished table's passes out"
+    assert not teacher.search.table_done(apply_overrides(cfg, ["teacher.mirror=false"]), path)
+    assert not teacher.search.table_done(apply_overrides(cfg, ["teacher.refine_below=0.5"]), path)
 
     killed = tmp_path / "killed"
     killed.mkdir()

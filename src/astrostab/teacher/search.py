@@ -127,6 +127,25 @@ def _mirror_pass(sr: _Search, offsets: torch.Tensor, bins: list[int], nb: int, l
     return out
 
 
+def _mirrored(tc: TeacherCfg, nb: int, max_deg: float) -> bool:
+    """Whether the config's table gets the mirror pass: bin i and bin nb - 1 - i must mirror each other."""
+    return tc.mirror and abs(nb * tc.bin_deg - 2.0 * max_deg) < 1e-6
+
+
+def table_done(cfg: TrainCfg, path: Path) -> bool:
+    """Whether `path` holds a table with every pass the config asks for (a rerun of the stage only reads it)."""
+    tc = cfg.teacher
+    max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
+    nb = bins_per_axis(tc, max_deg)
+    if not path.is_file():
+        return False
+    saved = load_table(path)
+    todo = [a * nb + i for a in tc.axes for i in range(nb)]
+    return (saved.bin_deg == tc.bin_deg and saved.max_deg == max_deg and all(b in saved.done for b in todo)
+            and (tc.refine_below <= 0.0 or all(b in saved.refined for b in todo))
+            and saved.mirrored == _mirrored(tc, nb, max_deg))
+
+
 def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None] = print,
                  loop: Loop | None = None) -> TiltTable:
     """CEM per attitude bin of the start, all bins' rounds in lockstep, then the refinement of weak bins and the
@@ -145,7 +164,7 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
             raise ValueError(f"teacher table {path}: bins of {saved.bin_deg} deg over +-{saved.max_deg} deg, the "
                              f"config asks for {tc.bin_deg} deg over +-{max_deg} deg (teacher.bin_deg)")
         searched, done, refined, held_wins = saved.searched.clone(), saved.done, saved.refined, saved.held_wins
-    mirror = tc.mirror and abs(nb * tc.bin_deg - 2.0 * max_deg) < 1e-6  # bin i, bin nb - 1 - i mirror each other
+    mirror = _mirrored(tc, nb, max_deg)
     if tc.mirror and not mirror:
         log(f"teacher: no mirror pass: {nb} bins of {tc.bin_deg} deg are not symmetric about 0 over +-{max_deg} deg")
     refine = [b for b in todo if tc.refine_below > 0.0 and b not in refined]

@@ -23,7 +23,7 @@ from astrostab.tasks import make_env
 from astrostab.teacher.dagger import distill
 from astrostab.teacher.identify import FEEDBACK_FILE, PROBE_STEPS, PROBES, identify_feedback
 from astrostab.teacher.rollouts import METER
-from astrostab.teacher.search import TABLE_FILE, search_table
+from astrostab.teacher.search import TABLE_FILE, search_table, table_done
 from astrostab.teacher.table import TiltTable, bins_per_axis, mirror_partner
 from astrostab.train.checkpoint import load_checkpoint, save_checkpoint
 from astrostab.train.config import TrainCfg
@@ -231,6 +231,12 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
     cfg = scaled(copy.deepcopy(cfg))  # the teacher's batched rollouts run on native MuJoCo threads
     cfg.env.sim.backend, cfg.runner.device = "rollout", "cpu"
     parts = plan(cfg)
+    on_disk = {"identify"} if (run_dir / FEEDBACK_FILE).is_file() else set()
+    if table_done(cfg, run_dir / TABLE_FILE):
+        on_disk |= {"search", "refine", "mirror"}
+    parts = [p for p in parts if p.name not in on_disk]
+    if on_disk:
+        log(f"teacher: {', '.join(sorted(on_disk))} on disk in {run_dir} (read, not run again)")
     log(describe_plan(cfg, parts, estimate(cfg, parts)))
     t0 = time.time()
     seed, tc = cfg.runner.seed, cfg.teacher

@@ -17,9 +17,11 @@ MDP = dataclasses.replace(STABILIZE_MDP, target=TargetAttitude("fixed", (1.0, 0.
 
 def cpu() -> TrainCfg:
     """The shared 2-core recipe with a strong feedback toward the fixed target first, identified on more
-    starts, then postures per start bin searched with it in the loop (docs/experiments.md)."""
+    starts, then postures per start bin searched with it in the loop (docs/experiments.md). One PPO iteration:
+    PPO never leaves level 9 here, and DAgger from its first iteration's actor does as well as from its 75th."""
     cfg = cpu_base("reorient")
     cfg.teacher.feedback_gain, cfg.teacher.feedback_starts = 6.0, 1024
+    cfg.runner.max_iterations = 1
     return cfg
 
 
