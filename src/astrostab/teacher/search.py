@@ -172,7 +172,7 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
     def save(offsets: torch.Tensor, mirrored: bool) -> None:
         save_table(path, offsets, searched, done, tc.bin_deg, max_deg, mirrored, refined, held_wins)
 
-    if all(b in done for b in todo) and not refine and saved is not None and saved.mirrored == mirror:
+    if table_done(cfg, path):
         return TiltTable(saved.offsets, tc.bin_deg, max_deg)
     if all(b in done for b in todo) and not refine and not mirror:
         save(searched, False)
