@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import re
 
 import pytest
@@ -44,20 +45,45 @@ def test_the_plan_lists_the_parts_the_task_runs_in_order_with_an_estimate(task, 
     text = teacher.describe_plan(cfg, plan, seconds)
     assert f"total        ~0:{len(parts):02d} expected" in text and "teacher.scale" in text
     refine = next(p for p in plan if p.name == "refine")
-    assert f"<= 0:{round(1 / refine.share):02d} if every bin is weak" in text
+    assert f"(expected for the weak bins, 30% of it; <= 0:{round(1 / refine.share):02d} for every bin)" in text
+    assert "(expected for the bins the brace does not already win" in text
 
 
-def test_the_estimate_is_each_parts_env_steps_times_a_measured_step_time(monkeypatch):
+def test_the_estimate_costs_each_part_over_the_steps_its_worlds_run_timed_once_per_world_count(monkeypatch):
     cfg = teacher.scaled(apply_overrides(cpu(), ["teacher.scale=0.001"]))
     plan = teacher.plan(cfg)
-    monkeypatch.setattr("astrostab.teacher.stage.step_seconds", lambda cfg, worlds: 1e-3 * worlds)
+    calls = []
+
+    def clock(cfg, worlds, steps):  # a step costs 1 ms per world in the first 10 steps, then 2 ms
+        calls.append((worlds, steps))
+        return list(itertools.accumulate(1e-3 * worlds * (1 if i < 10 else 2) for i in range(steps)))
+
+    monkeypatch.setattr("astrostab.teacher.stage.brace_seconds", clock)
+    monkeypatch.setattr("astrostab.teacher.stage.dagger_learner_seconds", lambda cfg: 0.0)
     est = teacher.estimate(cfg, plan)
-    ident = next(p for p in plan if p.name == "identify")
-    assert est["identify"] == pytest.approx(ident.batches * ident.steps * 1e-3 * ident.worlds)
+    spans = {}
+    for p in plan:
+        n = min(p.worlds, teacher.stage.CALIBRATION_WORLDS)
+        spans[n] = max(spans.get(n, 0), round(p.steps * p.length))
+    assert sorted(calls) == sorted(spans.items()), "one timed rollout per world count, as long as its longest part"
     refine = next(p for p in plan if p.name == "refine")
-    assert refine.length == teacher.stage.EPISODE_SHARE < 1.0 == ident.length, "searched pairs are streamed"
-    assert est["refine"] == pytest.approx(refine.batches * refine.share * refine.length * refine.steps * 1e-3
-                                          * refine.worlds)
+    assert refine.length == teacher.stage.EPISODE_SHARE < 1.0, "searched pairs are streamed"
+    k = round(refine.steps * refine.length)
+    assert est["refine"] == pytest.approx(refine.batches * refine.share * 1e-3 * refine.worlds * (10 + 2 * (k - 10)))
+    ident = next(p for p in plan if p.name == "identify")
+    assert ident.length == 1.0 and est["identify"] == pytest.approx(
+        ident.batches * 1e-3 * ident.worlds * (10 + 2 * (ident.steps - 10)))  # timed on fewer worlds, scaled
+
+
+def test_the_estimate_scales_worlds_beyond_the_timed_ones_in_proportion(monkeypatch):
+    cfg = cpu()
+    calls = []
+    monkeypatch.setattr("astrostab.teacher.stage.brace_seconds",
+                        lambda cfg, n, k: calls.append((n, k)) or [1e-3 * n * (i + 1) for i in range(k)])
+    part = teacher.stage.Part("identify", "probes", 1, 4 * teacher.stage.CALIBRATION_WORLDS, 300)
+    est = teacher.estimate(cfg, [part])
+    assert calls == [(teacher.stage.CALIBRATION_WORLDS, 300)]
+    assert est["identify"] == pytest.approx(300 * 1e-3 * part.worlds)
 
 
 @pytest.mark.teacher_stage

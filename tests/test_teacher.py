@@ -187,8 +187,8 @@ def _refuse_bin_1_once(monkeypatch):
 
     def patched(sr, cands, loop=None):
         wins = _plain_held_wins(sr, cands, loop)
-        calls.append(1)
-        if len(calls) == 1:  # the search's validation: bin 1's offset loses
+        if not calls and any(b == 1 and bool(a.any()) for b, a in cands):  # the search's validation: it loses
+            calls.append(1)
             wins = [0 if b == 1 and bool(a.any()) else w for (b, a), w in zip(cands, wins, strict=True)]
         return wins
 
@@ -199,17 +199,20 @@ def _rounds(seen):
     return [m for m in seen if " round " in m]
 
 
-def test_search_table_finds_each_bins_offset_keeps_the_brace_where_it_is_as_good_and_resumes_exactly(
-        monkeypatch, tmp_path):
+def test_search_table_finds_each_bins_offset_skips_a_bin_the_brace_wins_and_resumes_exactly(monkeypatch, tmp_path):
     cfg, path, log, seen = _synthetic_search(monkeypatch, tmp_path)
     table = teacher.search_table(cfg, path, seed=3, log=log).offsets
-    rest = [m for m in seen if m not in _rounds(seen)]
-    assert len(_rounds(seen)) == 40 and "search round 40/40 of 2 bins" in seen[39], "both bins' rounds in lockstep"
-    assert len(rest) == 4 and "held-out starts: offset 4/4, brace 0/4" in rest[0]
-    assert "own offset 4/4, mirror of bin 1 0/4" in rest[2] and "(kept)" not in rest[2] + rest[3], seen
+    rounds = _rounds(seen)
+    assert seen[0] == "teacher: bin 1 (16 pool starts); held-out starts: brace 4/4, not searched", seen[0]
+    assert "brace wins every held-out start of 1 bins; 1 bins searched" in seen[1]
+    assert len(rounds) == 40 and "search round 40/40 of 1 bins" in rounds[-1], "bin 1 is not searched"
+    rest = [m for m in seen[2:] if m not in rounds]
+    assert len(rest) == 3 and "bin 0 (16 pool starts); held-out starts: offset 4/4, brace 0/4" in rest[0]
+    assert "own offset 4/4, mirror of bin 1 0/4" in rest[1] and "(kept)" not in rest[1] + rest[2], seen
     assert float((table[0] - 0.3).abs().max()) < 0.15, table[0]
-    assert torch.equal(table[1], torch.zeros(26)), "bin 1's brace ties the offset on held-out starts: the brace"
+    assert torch.equal(table[1], torch.zeros(26)), "bin 1 keeps the brace"
     assert torch.equal(table[2:], torch.zeros(4, 26)), "axes not searched keep the brace"
+    assert teacher.load_table(path).held_wins[:2].tolist() == [4, 4]
     assert not (tmp_path / teacher.search.STATE_FILE).exists(), "the CEM's state goes once the table is done"
     assert teacher.search.table_done(cfg, path), "the stage's plan leaves a finished table's passes out"
     assert not teacher.search.table_done(apply_overrides(cfg, ["teacher.mirror=false"]), path)
@@ -220,10 +223,10 @@ def test_search_table_finds_each_bins_offset_keeps_the_brace_where_it_is_as_good
     cfg, path2, log2, _ = _synthetic_search(monkeypatch, killed, stop_after=7)
     with pytest.raises(KeyboardInterrupt):
         teacher.search_table(cfg, path2, seed=3, log=log2)
-    assert not path2.exists() and (killed / teacher.search.STATE_FILE).is_file(), "round 7's state was saved"
+    assert not path2.exists() and (killed / teacher.search.STATE_FILE).is_file(), "round 5's state was saved"
     seen2 = []
     resumed = teacher.search_table(cfg, path2, seed=3, log=seen2.append).offsets
-    assert "search round 8/40" in seen2[0], "the search goes on from its saved round"
+    assert "search round 6/40" in _rounds(seen2)[0], "the search goes on from its saved round"
     assert torch.equal(resumed, table), "a resumed search gives the uninterrupted table"
     assert teacher.load_table(path2).mirrored, "the mirror pass is recorded"
 
@@ -231,10 +234,34 @@ def test_search_table_finds_each_bins_offset_keeps_the_brace_where_it_is_as_good
     unmirrored.mkdir()
     cfg, path3, log3, seen3 = _synthetic_search(monkeypatch, unmirrored)
     teacher.search_table(apply_overrides(cfg, ["teacher.mirror=false"]), path3, seed=3, log=log3)
-    assert not teacher.load_table(path3).mirrored and len(seen3) == 42
+    assert not teacher.load_table(path3).mirrored and len(seen3) == 43
     seen3.clear()
     assert torch.equal(teacher.search_table(cfg, path3, seed=3, log=log3).offsets, table)
     assert len(seen3) == 2 and all("mirror of bin" in m for m in seen3), "a searched table gets the pass alone"
+
+
+def test_a_bin_the_brace_wins_is_left_out_of_the_rounds_without_changing_the_others(monkeypatch, tmp_path):
+    """Bin 1's brace is made to lose one held-out start before the search: both bins then search in lockstep, and
+    bin 0 comes out as it does when bin 1 is left out (each bin draws from its own generator)."""
+    cfg, path, log, _ = _synthetic_search(monkeypatch, tmp_path)
+    skipped = teacher.search_table(apply_overrides(cfg, ["teacher.mirror=false"]), path, seed=3, log=log).offsets
+    both = tmp_path / "both"
+    both.mkdir()
+    cfg, path2, log2, seen2 = _synthetic_search(monkeypatch, both)
+    first = []
+
+    def brace_loses_one(sr, cands, loop=None):
+        wins = _plain_held_wins(sr, cands, loop)
+        if not first:
+            first.append(1)
+            wins = [w - 1 if b == 1 else w for (b, _), w in zip(cands, wins, strict=True)]
+        return wins
+
+    monkeypatch.setattr("astrostab.teacher.search._held_wins", brace_loses_one)
+    searched = teacher.search_table(apply_overrides(cfg, ["teacher.mirror=false"]), path2, seed=3, log=log2).offsets
+    assert "search round 40/40 of 2 bins" in _rounds(seen2)[-1], "both bins' rounds in lockstep"
+    assert "bin 1 (16 pool starts); held-out starts: offset 4/4, brace 3/4" in seen2[-1], seen2[-2:]
+    assert torch.equal(searched[0], skipped[0]) and not torch.equal(searched[1], skipped[1])
 
 
 def test_the_mirror_pass_gives_a_bin_its_partners_mirrored_offset_where_that_wins_more(monkeypatch, tmp_path):

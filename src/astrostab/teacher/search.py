@@ -79,6 +79,8 @@ def _cem_all(sr: _Search, jobs: dict[int, _Job], tc: TeacherCfg, rounds: int, pe
     """`rounds` CEM rounds of every job in lockstep, the jobs' state saved to `state` after each round (a rerun
     with the same jobs continues from it, with the generators where they were): each bin's resulting mean."""
     done = 0
+    if not jobs:
+        return {}
     if state.is_file():
         saved = load_checkpoint(state, ("what", "bins", "round", "mean", "std", "gen"))
         if saved["what"] == what and saved["bins"] == list(jobs):
@@ -98,6 +100,8 @@ def _cem_all(sr: _Search, jobs: dict[int, _Job], tc: TeacherCfg, rounds: int, pe
 
 def _held_wins(sr: _Search, cands: list[tuple[int, torch.Tensor]], loop: Loop | None = None) -> list[int]:
     """Held-out starts of bin b that each (b, offset) wins, every candidate in one stream of rollouts."""
+    if not cands:
+        return []
     held = [sr.splits[b][1] for b, _ in cands]
     h = torch.cat(held)
     acts = torch.cat([a.expand(len(x), -1) for (_, a), x in zip(cands, held, strict=True)])
@@ -182,19 +186,29 @@ def search_table(cfg: TrainCfg, path: Path, seed: int, log: Callable[[str], None
     jobs = {b: _Job(splits[b][2], torch.zeros(NUM_JOINTS), torch.full((NUM_JOINTS,), tc.init_std), splits[b][0])
             for b in todo if b not in done and len(splits[b][2])}
     if jobs:
+        checked = [b for b in jobs if len(splits[b][1])]  # the offset must beat the brace on held-out starts
+        zero = torch.zeros(NUM_JOINTS)
+        brace = dict(zip(checked, _held_wins(sr, [(b, zero) for b in checked], loop), strict=True))
+        braced = [b for b in checked if brace[b] == len(splits[b][1])]  # an offset could at best tie: none is kept
+        for b in braced:
+            searched[b], held_wins[b] = zero, brace[b]
+            log(f"teacher: bin {b} ({len(splits[b][2])} pool starts); held-out starts: brace {brace[b]}/{brace[b]}, "
+                "not searched")
+        jobs = {b: j for b, j in jobs.items() if b not in braced}
+        if braced:
+            log(f"teacher: the brace wins every held-out start of {len(braced)} bins; {len(jobs)} bins searched")
         means = _cem_all(sr, jobs, tc, tc.rounds, tc.starts_per_candidate, loop, state, "search", log, t0)
-        checked = [b for b in means if len(splits[b][1])]  # the offset must beat the brace on held-out starts
-        wins = _held_wins(sr, [c for b in checked for c in ((b, means[b]), (b, torch.zeros(NUM_JOINTS)))], loop)
+        checked = [b for b in checked if b in means]
+        wins = dict(zip(checked, _held_wins(sr, [(b, means[b]) for b in checked], loop), strict=True))
         for b in means:
             note = ""
             searched[b] = means[b]
             if b in checked:
                 m = len(splits[b][1])
-                table_wins, brace_wins = wins[2 * checked.index(b)], wins[2 * checked.index(b) + 1]
-                if table_wins <= brace_wins:
-                    searched[b] = torch.zeros(NUM_JOINTS)
-                held_wins[b] = max(table_wins, brace_wins)
-                note = f"; held-out starts: offset {table_wins}/{m}, brace {brace_wins}/{m}"
+                if wins[b] <= brace[b]:
+                    searched[b] = zero
+                held_wins[b] = max(wins[b], brace[b])
+                note = f"; held-out starts: offset {wins[b]}/{m}, brace {brace[b]}/{m}"
             log(f"teacher: bin {b} ({len(splits[b][2])} pool starts){note}")
     done = sorted(set(done) | set(todo))
     save(searched, False)

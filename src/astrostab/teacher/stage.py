@@ -81,6 +81,8 @@ class Part:
     length: float = 1.0
     """Expected steps a world runs per batch, as a share of `steps`: streamed rollouts cost their episodes'
     lengths, not the longest one's."""
+    runs_for: str = ""
+    """Where `share` < 1: the bins the part runs for."""
 
 
 def plan(cfg: TrainCfg) -> list[Part]:
@@ -98,14 +100,16 @@ def plan(cfg: TrainCfg) -> list[Part]:
                           1, tc.feedback_starts * (PROBES + 1), PROBE_STEPS))
     if bins:
         loop = " with the feedback in the loop" if tc.feedback_gain > 0.0 else " open loop"
-        pairs = bins * (tc.rounds * worlds + 2 * held)  # CEM rounds, then each offset and the brace held out
+        brace = bins * held  # the brace on every bin's held-out starts, then CEM rounds and the offset's check
+        pairs = brace + bins * (tc.rounds * worlds + held)
         parts.append(Part("search", f"{bins} bins of {tc.bin_deg:g} deg x {tc.rounds} CEM rounds of {tc.population} "
                           f"candidates x {tc.starts_per_candidate} starts{loop}", math.ceil(pairs / worlds), worlds,
-                          ep, length=EPISODE_SHARE))
+                          ep, (brace + SEARCH_SHARE * (pairs - brace)) / pairs, EPISODE_SHARE,
+                          "the bins the brace does not already win"))
         if tc.refine_below > 0.0:
             pairs = bins * (tc.refine_rounds * tc.population * tc.refine_starts + held)
             parts.append(Part("refine", f"weak bins: {tc.refine_rounds} rounds x {tc.refine_starts} starts",
-                              math.ceil(pairs / worlds), worlds, ep, REFINE_SHARE, EPISODE_SHARE))
+                              math.ceil(pairs / worlds), worlds, ep, REFINE_SHARE, EPISODE_SHARE, "the weak bins"))
         mirrored = sum(1 for b in range(3 * nb) if b // nb in tc.axes and mirror_partner(b, nb) is not None)
         if tc.mirror and mirrored:
             parts.append(Part("mirror", f"{mirrored} roll/yaw bins try their partner's mirror image",
@@ -119,33 +123,31 @@ EPISODE_SHARE = 0.6
 """Mean first episode of a searched pair as a share of the episode limit (the search streams its pairs): 0.47-0.66
 under the shipped teachers with and without CEM noise (research/speed/idle_probe.py, docs/experiments.md SP1)."""
 
+SEARCH_SHARE = 0.7
+"""Share of the bins the CEM searches (the rest: the brace wins every held-out start): 12 and 13 of 20 for
+`reorient`, 8 of 10 for `stabilize` in docs/experiments.md (SP1R, T37R, SP1S)."""
+
 REFINE_SHARE = 0.3
-"""Share of the bins a refinement searches again (below `refine_below`): 2 and 3 of 10 in the two
-`astrostab train` runs of docs/experiments.md (TR1, TR603)."""
+"""Share of the bins a refinement searches again (below `refine_below`): 6 and 7 of 20 for `reorient`, 1 of 10 for
+`stabilize` in docs/experiments.md (SP1R, T37R, SP1S)."""
 
 CALIBRATION_WORLDS = 256
 """Largest env the estimate times: beyond it a step's cost grows in proportion to the worlds (2 cores busy)."""
 
-CALIBRATION_WARMUP = 60
-"""Steps before the timed ones: by then the brace touches the walls (20-40 steps), and a step with contacts
-costs about twice a free-floating one."""
 
-
-def step_seconds(cfg: TrainCfg, worlds: int, steps: int = 10) -> float:
-    """Wall time of one braced env step of `worlds` worlds of the stage's env (final level), measured on at most
-    CALIBRATION_WORLDS worlds after CALIBRATION_WARMUP steps, and scaled in proportion beyond that."""
-    n = min(worlds, CALIBRATION_WORLDS)
-    env = make_env(cfg.task, cfg=cfg.env, num_envs=n, seed=0)
+def brace_seconds(cfg: TrainCfg, worlds: int, steps: int) -> list[float]:
+    """Wall time after each of the first `steps` braced env steps of `worlds` worlds from a reset at the final
+    level: a step's cost changes over an episode (free flight, the impact on the walls, the brace)."""
+    env = make_env(cfg.task, cfg=cfg.env, num_envs=worlds, seed=0)
     try:
         env.curriculum.pin("final")
         env.reset()
-        zero = torch.zeros(n, env.num_actions)
-        for _ in range(CALIBRATION_WARMUP):
-            env.step(zero)
-        t0 = time.perf_counter()
+        zero = torch.zeros(worlds, env.num_actions)
+        out, t0 = [], time.perf_counter()
         for _ in range(steps):
             env.step(zero)
-        return (time.perf_counter() - t0) / steps * worlds / n
+            out.append(time.perf_counter() - t0)
+        return out
     finally:
         env.close()
 
@@ -180,11 +182,24 @@ def dagger_learner_seconds(cfg: TrainCfg, repeats: int = 5) -> float:
     return (rounds - 1) * tc.dagger_steps * forward + math.ceil(samples / tc.batch_size) * update
 
 
-def estimate(cfg: TrainCfg, parts: list[Part]) -> dict[str, float]:
-    """Seconds each part is expected to take: its env steps (times its expected shares) at the braced step time
-    measured for its world count; DAgger adds its learner's passes."""
-    cost = {w: step_seconds(cfg, w) for w in sorted({p.worlds for p in parts})}
-    out = {p.name: p.batches * p.share * p.length * p.steps * cost[p.worlds] for p in parts}
+def estimate(cfg: TrainCfg, parts: list[Part], log: Callable[[str], None] | None = None) -> dict[str, float]:
+    """Seconds each part is expected to take: its env steps (times its expected shares) at the mean braced step
+    time over the steps a world runs per batch (`Part.length`), timed on at most CALIBRATION_WORLDS worlds (once
+    per world count) and scaled in proportion beyond that; DAgger adds its learner's passes."""
+    def timed(p: Part) -> tuple[int, int]:
+        return min(p.worlds, CALIBRATION_WORLDS), max(1, round(p.steps * p.length))
+
+    longest: dict[int, int] = {}
+    for p in parts:
+        n, k = timed(p)
+        longest[n] = max(longest.get(n, 0), k)
+    if log is not None:
+        log(f"teacher: timing {sum(n * k for n, k in longest.items()):,} braced world-steps for the estimate")
+    clock = {n: brace_seconds(cfg, n, k) for n, k in sorted(longest.items())}
+    out = {}
+    for p in parts:
+        n, k = timed(p)
+        out[p.name] = p.batches * p.share * clock[n][k - 1] * p.worlds / n
     if "dagger" in out:
         out["dagger"] += dagger_learner_seconds(cfg)
     return out
@@ -196,8 +211,8 @@ def describe_plan(cfg: TrainCfg, parts: list[Part], seconds: dict[str, float]) -
     scale = "" if tc.scale >= 1.0 else f" at {tc.scale:.3g} of the recipe's size (teacher.scale)"
     lines = [f"teacher stage{scale}:"]
     for p in parts:
-        share = "" if p.share >= 1.0 else (f" (expected for {p.share:.0%} of them, the weak bins; "
-                                           f"<= {_hms(seconds[p.name] / p.share)} if every bin is weak)")
+        share = "" if p.share >= 1.0 else (f" (expected for {p.runs_for}, {p.share:.0%} of it; "
+                                           f"<= {_hms(seconds[p.name] / p.share)} for every bin)")
         size = (f"{p.batches} rollouts of {p.worlds} worlds x <= {p.steps} steps" if p.length >= 1.0 else
                 f"~{p.batches * p.worlds:,} episodes of <= {p.steps} steps streamed through {p.worlds} worlds")
         lines.append(f"  {p.name:<12} {p.what}: {size}, ~{_hms(seconds[p.name])}{share}")
@@ -237,7 +252,7 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
     parts = [p for p in parts if p.name not in on_disk]
     if on_disk:
         log(f"teacher: {', '.join(sorted(on_disk))} on disk in {run_dir} (read, not run again)")
-    log(describe_plan(cfg, parts, estimate(cfg, parts)))
+    log(describe_plan(cfg, parts, estimate(cfg, parts, log)))
     t0 = time.time()
     seed, tc = cfg.runner.seed, cfg.teacher
     METER.reset()

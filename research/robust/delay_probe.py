@@ -1,0 +1,77 @@
+"""Whether a policy file's teacher (its table plus its attitude feedback) or its student holds under an action
+delay, and whether a weaker or more damped feedback does (research).
+
+    PYTHONPATH=src python research/robust/delay_probe.py POLICY.pt [--mode teacher|student|zero]
+        [--delays 0 1 2] [--fb-scales 1 0.5] [--dampings D ...] [--episodes 100] [--friction 1.0]
+
+Delays are policy steps (10 ms each); --dampings replaces the file's feedback damping (seconds of body rate).
+Episodes start at the final level on seed 1 (the suite's first seed), one batch per setting.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+from astrostab.envs.terminations import REASONS
+from astrostab.eval.protocol import eval_env_cfg
+from astrostab.tasks import make_env
+from astrostab.teacher.table import TiltTable
+from astrostab.train.policy import deterministic_actions, load_policy
+
+
+@torch.no_grad()
+def run(cfg, act, delay: int, friction: float, episodes: int) -> dict[str, int]:
+    """Each episode's first end at the final level under `delay` policy steps of action delay."""
+    env_cfg = eval_env_cfg(cfg.env)
+    env_cfg.domain.action_delay_steps = (delay, delay)
+    env_cfg.domain.friction_scale = (friction, friction)
+    env = make_env(cfg.task, cfg=env_cfg, num_envs=episodes, seed=1)
+    try:
+        env.curriculum.pin("final")
+        obs, _ = env.reset()
+        ended = torch.zeros(episodes, dtype=torch.bool)
+        reason = torch.full((episodes,), -1)
+        for _ in range(env.max_episode_length):
+            obs, _, dones, _ = env.step(act(env, obs))
+            first = dones & ~ended
+            reason[first] = env.reason[first]
+            ended |= dones
+            if bool(ended.all()):
+                break
+        return {REASONS[i]: int((reason == i).sum()) for i in range(len(REASONS)) if int((reason == i).sum())}
+    finally:
+        env.close()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("policy")
+    ap.add_argument("--mode", choices=("teacher", "student", "zero"), default="teacher")
+    ap.add_argument("--delays", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--fb-scales", type=float, nargs="+", default=[1.0])
+    ap.add_argument("--dampings", type=float, nargs="+", default=None)
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--friction", type=float, default=1.0)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    actor, cfg, _ = load_policy(args.policy)
+    payload = torch.load(args.policy, weights_only=True)
+    tc = cfg.teacher
+    max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
+    for damping in args.dampings or [tc.feedback_damping_s]:
+        for fb in args.fb_scales if args.mode == "teacher" else [1.0]:
+            teacher = TiltTable(payload["teacher_table"], tc.bin_deg, max_deg, fb * payload["teacher_feedback"],
+                                damping, by_start=True)
+            act = {"teacher": lambda env, obs, t=teacher: t.act(env.state, env.start_quat),
+                   "student": lambda env, obs: deterministic_actions(actor, obs),
+                   "zero": lambda env, obs: torch.zeros(env.num_envs, env.num_actions)}[args.mode]
+            for delay in args.delays:
+                ends = run(cfg, act, delay, args.friction, args.episodes)
+                print(f"{cfg.task} {args.mode} fb x{fb:g} damping {damping:g} s, delay {delay} steps, friction "
+                      f"x{args.friction:g}: {ends.get('success', 0)}/{args.episodes} success; ends {ends}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
