@@ -121,7 +121,7 @@ def _mirror_pass(sr: _Search, offsets: torch.Tensor, bins: list[int], nb: int, l
         if p is not None and p > b and p in bins:
             tries += [(x, y) for x, y in ((b, p), (p, b)) if len(sr.splits[x][1])]
     cands = [c for x, y in tries for c in ((x, offsets[x]), (x, offsets[y][perm] * sign))]
-    wins = _held_wins(sr, cands, loop) if cands else []
+    wins = _held_wins(sr, cands, loop)
     for i, (x, y) in enumerate(tries):
         own, mirrored, m = wins[2 * i], wins[2 * i + 1], len(sr.splits[x][1])
         if mirrored > own:

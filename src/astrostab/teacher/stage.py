@@ -152,7 +152,7 @@ def brace_seconds(cfg: TrainCfg, worlds: int, steps: int) -> list[float]:
         env.close()
 
 
-def dagger_learner_seconds(cfg: TrainCfg, repeats: int = 5) -> float:
+def dagger_learner_seconds(cfg: TrainCfg, repeats: int = 10) -> float:
     """What DAgger adds to its env steps: the student's forward pass in every step of its rollouts and the
     regression after every round (epochs over all samples so far), from timed passes of the actor."""
     from astrostab.train.policy import build_actor
@@ -169,12 +169,16 @@ def dagger_learner_seconds(cfg: TrainCfg, repeats: int = 5) -> float:
         for _ in range(repeats):
             actor.mlp(batch)
         forward = (time.perf_counter() - t0) / repeats
-    t0 = time.perf_counter()
-    for _ in range(repeats):
-        loss = torch.nn.functional.mse_loss(actor.mlp(x), y)
+    def update_once() -> None:
+        loss = torch.nn.functional.mse_loss(actor.mlp(actor.obs_normalizer(x)), y)
         opt.zero_grad()
         loss.backward()
         opt.step()
+
+    update_once()  # the first step allocates Adam's state and warms the autograd graph
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        update_once()
     update = (time.perf_counter() - t0) / repeats
     rounds = tc.dagger_rounds + 1
     per_round = tc.dagger_envs * math.ceil(tc.dagger_steps / tc.sample_every)
