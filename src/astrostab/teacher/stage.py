@@ -119,17 +119,17 @@ def plan(cfg: TrainCfg) -> list[Part]:
     return parts
 
 
-EPISODE_SHARE = 0.6
-"""Mean first episode of a searched pair as a share of the episode limit (the search streams its pairs): 0.47-0.66
-under the shipped teachers with and without CEM noise (research/speed/idle_probe.py, docs/experiments.md SP1)."""
+EPISODE_SHARE = 0.67
+"""Mean episode of a searched pair as a share of the episode limit (the search streams its pairs): 0.67 in the
+search of SP2R (`reorient`) and of SP2S and T37S (`stabilize`), 0.69 in SP2R's refinement (docs/experiments.md)."""
 
-SEARCH_SHARE = 0.7
+SEARCH_SHARE = 0.75
 """Share of the bins the CEM searches (the rest: the brace wins every held-out start): 12 and 13 of 20 for
-`reorient`, 8 of 10 for `stabilize` in docs/experiments.md (SP1R, T37R, SP1S)."""
+`reorient` (SP2R, T37R), 9 of 10 for `stabilize` (SP2S, T37S) in docs/experiments.md."""
 
 REFINE_SHARE = 0.3
-"""Share of the bins a refinement searches again (below `refine_below`): 6 and 7 of 20 for `reorient`, 1 of 10 for
-`stabilize` in docs/experiments.md (SP1R, T37R, SP1S)."""
+"""Share of the bins a refinement searches again (below `refine_below`): 6 and 7 of 20 for `reorient` (SP2R,
+T37R), 2 of 10 for `stabilize` (SP2S, T37S) in docs/experiments.md."""
 
 CALIBRATION_WORLDS = 256
 """Largest env the estimate times: beyond it a step's cost grows in proportion to the worlds (2 cores busy)."""
