@@ -1,0 +1,79 @@
+"""Which start-attitude bins a policy file's teacher or student loses at a friction scale, beside nominal
+(research): the failures per bin of the teacher's table, first episodes at the final level.
+
+    PYTHONPATH=src python research/robust/friction_bins.py POLICY.pt [--mode teacher|student|zero]
+        [--frictions 1 0.5] [--episodes 400] [--seed 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+from astrostab.envs.terminations import REASONS
+from astrostab.eval.protocol import eval_env_cfg
+from astrostab.tasks import make_env
+from astrostab.teacher.table import TiltTable, attitude_bin, bins_per_axis
+from astrostab.train.policy import deterministic_actions, load_policy
+
+
+@torch.no_grad()
+def run(cfg, act, friction: float, episodes: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each world's first end reason and its start attitude."""
+    env_cfg = eval_env_cfg(cfg.env)
+    env_cfg.domain.friction_scale = (friction, friction)
+    env = make_env(cfg.task, cfg=env_cfg, num_envs=episodes, seed=seed)
+    try:
+        env.curriculum.pin("final")
+        obs, _ = env.reset()
+        start = env.start_quat.clone()
+        ended = torch.zeros(episodes, dtype=torch.bool)
+        reason = torch.full((episodes,), -1)
+        for _ in range(env.max_episode_length):
+            obs, _, dones, _ = env.step(act(env, obs))
+            first = dones & ~ended
+            reason[first] = env.reason[first]
+            ended |= dones
+            if bool(ended.all()):
+                break
+        return reason, start
+    finally:
+        env.close()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("policy")
+    ap.add_argument("--mode", choices=("teacher", "student", "zero"), default="teacher")
+    ap.add_argument("--frictions", type=float, nargs="+", default=[1.0, 0.5])
+    ap.add_argument("--episodes", type=int, default=400)
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    actor, cfg, _ = load_policy(args.policy)
+    payload = torch.load(args.policy, weights_only=True)
+    tc = cfg.teacher
+    max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
+    nb = bins_per_axis(tc, max_deg)
+    teacher = TiltTable(payload["teacher_table"], tc.bin_deg, max_deg, payload["teacher_feedback"],
+                        tc.feedback_damping_s, by_start=True)
+    act = {"teacher": lambda env, obs: teacher.act(env.state, env.start_quat),
+           "student": lambda env, obs: deterministic_actions(actor, obs),
+           "zero": lambda env, obs: torch.zeros(env.num_envs, env.num_actions)}[args.mode]
+    win = REASONS.index("success")
+    for f in args.frictions:
+        reason, start = run(cfg, act, f, args.episodes, args.seed)
+        b = attitude_bin(start, tc.bin_deg, max_deg, nb)
+        print(f"{cfg.task} {args.mode} friction x{f:g}: {int((reason == win).sum())}/{args.episodes} success")
+        for k in range(3 * nb):
+            m = b == k
+            if int(m.sum()):
+                lost = {REASONS[i]: int((reason[m] == i).sum()) for i in range(len(REASONS))
+                        if i != win and int((reason[m] == i).sum())}
+                print(f"  bin {k:2d}: {int((reason[m] == win).sum()):3d}/{int(m.sum()):3d} won; lost {lost}",
+                      flush=True)
+
+
+if __name__ == "__main__":
+    main()
