@@ -22,15 +22,18 @@ from astrostab.train.policy import deterministic_actions, load_policy
 
 
 @torch.no_grad()
-def run(cfg, act, delay: int, friction: float, episodes: int) -> dict[str, int]:
-    """Each episode's first end at the final level under `delay` policy steps of action delay."""
+def first_ends(cfg, act, delay: int, friction: float, episodes: int,
+               seed: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each world's first end reason at the final level under `delay` policy steps of action delay and a friction
+    scale, and its start attitude."""
     env_cfg = eval_env_cfg(cfg.env)
     env_cfg.domain.action_delay_steps = (delay, delay)
     env_cfg.domain.friction_scale = (friction, friction)
-    env = make_env(cfg.task, cfg=env_cfg, num_envs=episodes, seed=1)
+    env = make_env(cfg.task, cfg=env_cfg, num_envs=episodes, seed=seed)
     try:
         env.curriculum.pin("final")
         obs, _ = env.reset()
+        start = env.start_quat.clone()
         ended = torch.zeros(episodes, dtype=torch.bool)
         reason = torch.full((episodes,), -1)
         for _ in range(env.max_episode_length):
@@ -40,9 +43,15 @@ def run(cfg, act, delay: int, friction: float, episodes: int) -> dict[str, int]:
             ended |= dones
             if bool(ended.all()):
                 break
-        return {REASONS[i]: int((reason == i).sum()) for i in range(len(REASONS)) if int((reason == i).sum())}
+        return reason, start
     finally:
         env.close()
+
+
+def run(cfg, act, delay: int, friction: float, episodes: int) -> dict[str, int]:
+    """The count of each first end on seed 1."""
+    reason, _ = first_ends(cfg, act, delay, friction, episodes)
+    return {REASONS[i]: int((reason == i).sum()) for i in range(len(REASONS)) if int((reason == i).sum())}
 
 
 def main() -> None:

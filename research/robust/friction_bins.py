@@ -8,38 +8,17 @@
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import torch
 
 from astrostab.envs.terminations import REASONS
-from astrostab.eval.protocol import eval_env_cfg
-from astrostab.tasks import make_env
 from astrostab.teacher.table import TiltTable, attitude_bin, bins_per_axis
 from astrostab.train.policy import deterministic_actions, load_policy
 
-
-@torch.no_grad()
-def run(cfg, act, friction: float, episodes: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Each world's first end reason and its start attitude."""
-    env_cfg = eval_env_cfg(cfg.env)
-    env_cfg.domain.friction_scale = (friction, friction)
-    env = make_env(cfg.task, cfg=env_cfg, num_envs=episodes, seed=seed)
-    try:
-        env.curriculum.pin("final")
-        obs, _ = env.reset()
-        start = env.start_quat.clone()
-        ended = torch.zeros(episodes, dtype=torch.bool)
-        reason = torch.full((episodes,), -1)
-        for _ in range(env.max_episode_length):
-            obs, _, dones, _ = env.step(act(env, obs))
-            first = dones & ~ended
-            reason[first] = env.reason[first]
-            ended |= dones
-            if bool(ended.all()):
-                break
-        return reason, start
-    finally:
-        env.close()
+sys.path.insert(0, str(Path(__file__).parent))
+from delay_probe import first_ends  # noqa: E402
 
 
 def main() -> None:
@@ -63,7 +42,7 @@ def main() -> None:
            "zero": lambda env, obs: torch.zeros(env.num_envs, env.num_actions)}[args.mode]
     win = REASONS.index("success")
     for f in args.frictions:
-        reason, start = run(cfg, act, f, args.episodes, args.seed)
+        reason, start = first_ends(cfg, act, 0, f, args.episodes, args.seed)
         b = attitude_bin(start, tc.bin_deg, max_deg, nb)
         print(f"{cfg.task} {args.mode} friction x{f:g}: {int((reason == win).sum())}/{args.episodes} success")
         for k in range(3 * nb):

@@ -16,13 +16,14 @@ from pathlib import Path
 
 import torch
 
+from astrostab.envs.terminations import REASONS
 from astrostab.teacher.search import _cem_all, _held_wins, _Job, _search_setup
 from astrostab.teacher.stage import scaled
 from astrostab.teacher.table import TiltTable, bins_per_axis
 from astrostab.train.policy import load_policy
 
 sys.path.insert(0, str(Path(__file__).parent))
-from friction_bins import run  # noqa: E402
+from delay_probe import first_ends  # noqa: E402
 
 
 def main() -> None:
@@ -67,13 +68,12 @@ def main() -> None:
     for b in args.bins:
         new[b] = means[b]
     torch.save({"offsets": new}, f"/tmp/friction_search_{args.seed}_table.pt")
-    win = 0
-    from astrostab.envs.terminations import REASONS
     win = REASONS.index("success")
     for name, table in (("file's table", old), ("searched table", new)):
         teacher = TiltTable(table, tc.bin_deg, max_deg, loop[0], tc.feedback_damping_s, by_start=True)
         for f in (1.0, 0.5):
-            reason, _ = run(cfg, lambda env, obs, t=teacher: t.act(env.state, env.start_quat), f, args.episodes, 1)
+            reason, _ = first_ends(cfg, lambda env, obs, t=teacher: t.act(env.state, env.start_quat), 0, f,
+                                  args.episodes)
             print(f"{name}, friction x{f:g}: {int((reason == win).sum())}/{args.episodes} success", flush=True)
 
 

@@ -169,6 +169,7 @@ def dagger_learner_seconds(cfg: TrainCfg, repeats: int = 10) -> float:
         for _ in range(repeats):
             actor.mlp(batch)
         forward = (time.perf_counter() - t0) / repeats
+
     def update_once() -> None:
         loss = torch.nn.functional.mse_loss(actor.mlp(actor.obs_normalizer(x)), y)
         opt.zero_grad()
