@@ -21,7 +21,7 @@ from astrostab.teacher.table import TiltTable, bins_per_axis
 from astrostab.train.policy import load_policy
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
-from delay_probe import first_ends  # noqa: E402
+from delay_probe import first_ends
 
 
 def main() -> None:
@@ -43,7 +43,7 @@ def main() -> None:
     sr = _search_setup(cfg, cfg.runner.seed + 1, max_deg, nb, bins)
     own = dict(zip(bins, _held_wins(sr, [(b, old[b]) for b in bins], loop), strict=True))
     probe = [b for b in bins if own[b] < args.below * len(sr.splits[b][1])]
-    cands = [(b, n) for b in probe for n in (b - 1, b + 1) if n // nb == b // nb and 0 <= n]
+    cands = [(b, n) for b in probe for n in (b - 1, b + 1) if n // nb == b // nb and n >= 0]
     wins = _held_wins(sr, [(b, old[n]) for b, n in cands], loop)
     sr.env.close()
     new = old.clone()
