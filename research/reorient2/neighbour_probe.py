@@ -8,20 +8,15 @@ split (seed = the run's seed + 1), then the whole teacher with the winners on fr
 from __future__ import annotations
 
 import argparse
-import copy
 import sys
 from pathlib import Path
 
-import torch
-
 from astrostab.envs.terminations import REASONS
 from astrostab.teacher.search import _held_wins, _search_setup
-from astrostab.teacher.stage import scaled
-from astrostab.teacher.table import TiltTable, bins_per_axis
-from astrostab.train.policy import load_policy
+from astrostab.teacher.table import TiltTable
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
-from delay_probe import first_ends
+from delay_probe import first_ends, search_inputs  # noqa: E402
 
 
 def main() -> None:
@@ -30,15 +25,8 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=400)
     ap.add_argument("--below", type=float, default=1.0, help="probe the bins whose own offset wins less than this")
     args = ap.parse_args()
-    _, cfg, _ = load_policy(args.policy)
-    payload = torch.load(args.policy, weights_only=True)
-    cfg = scaled(copy.deepcopy(cfg))
-    cfg.env.sim.backend, cfg.runner.device = "rollout", "cpu"
+    cfg, old, loop, max_deg, nb = search_inputs(args.policy)
     tc = cfg.teacher
-    max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
-    nb = bins_per_axis(tc, max_deg)
-    old = payload["teacher_table"].float()
-    loop = (payload["teacher_feedback"].float(), tc.feedback_damping_s)
     bins = [a * nb + i for a in tc.axes for i in range(nb)]
     sr = _search_setup(cfg, cfg.runner.seed + 1, max_deg, nb, bins)
     own = dict(zip(bins, _held_wins(sr, [(b, old[b]) for b in bins], loop), strict=True))

@@ -11,14 +11,36 @@ Episodes start at the final level on seed 1 (the suite's first seed), one batch 
 from __future__ import annotations
 
 import argparse
+import copy
 
 import torch
 
 from astrostab.envs.terminations import REASONS
 from astrostab.eval.protocol import eval_env_cfg
 from astrostab.tasks import make_env
-from astrostab.teacher.table import TiltTable
+from astrostab.teacher.stage import scaled
+from astrostab.teacher.table import TiltTable, bins_per_axis
 from astrostab.train.policy import deterministic_actions, load_policy
+
+
+def policy_act(mode: str, actor, teacher: TiltTable):
+    """`first_ends`'s act for a policy file's teacher, its student (deterministic) or the zero action."""
+    return {"teacher": lambda env, obs: teacher.act(env.state, env.start_quat),
+            "student": lambda env, obs: deterministic_actions(actor, obs),
+            "zero": lambda env, obs: torch.zeros(env.num_envs, env.num_actions)}[mode]
+
+
+def search_inputs(path: str):
+    """What the stage's search needs from a policy file: its config as the stage runs it (scaled, rollout backend,
+    CPU), its table, its feedback loop, the final level's range and the bins per axis."""
+    _, cfg, _ = load_policy(path)
+    payload = torch.load(path, weights_only=True)
+    cfg = scaled(copy.deepcopy(cfg))
+    cfg.env.sim.backend, cfg.runner.device = "rollout", "cpu"
+    tc = cfg.teacher
+    max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
+    loop = (payload["teacher_feedback"].float(), tc.feedback_damping_s)
+    return cfg, payload["teacher_table"].float(), loop, max_deg, bins_per_axis(tc, max_deg)
 
 
 @torch.no_grad()
@@ -73,9 +95,7 @@ def main() -> None:
         for fb in args.fb_scales if args.mode == "teacher" else [1.0]:
             teacher = TiltTable(payload["teacher_table"], tc.bin_deg, max_deg, fb * payload["teacher_feedback"],
                                 damping, by_start=True)
-            act = {"teacher": lambda env, obs, t=teacher: t.act(env.state, env.start_quat),
-                   "student": lambda env, obs: deterministic_actions(actor, obs),
-                   "zero": lambda env, obs: torch.zeros(env.num_envs, env.num_actions)}[args.mode]
+            act = policy_act(args.mode, actor, teacher)
             for delay in args.delays:
                 ends = run(cfg, act, delay, args.friction, args.episodes)
                 print(f"{cfg.task} {args.mode} fb x{fb:g} damping {damping:g} s, delay {delay} steps, friction "

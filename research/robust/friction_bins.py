@@ -15,10 +15,10 @@ import torch
 
 from astrostab.envs.terminations import REASONS
 from astrostab.teacher.table import TiltTable, attitude_bin, bins_per_axis
-from astrostab.train.policy import deterministic_actions, load_policy
+from astrostab.train.policy import load_policy
 
 sys.path.insert(0, str(Path(__file__).parent))
-from delay_probe import first_ends  # noqa: E402
+from delay_probe import first_ends, policy_act  # noqa: E402
 
 
 def main() -> None:
@@ -37,9 +37,7 @@ def main() -> None:
     nb = bins_per_axis(tc, max_deg)
     teacher = TiltTable(payload["teacher_table"], tc.bin_deg, max_deg, payload["teacher_feedback"],
                         tc.feedback_damping_s, by_start=True)
-    act = {"teacher": lambda env, obs: teacher.act(env.state, env.start_quat),
-           "student": lambda env, obs: deterministic_actions(actor, obs),
-           "zero": lambda env, obs: torch.zeros(env.num_envs, env.num_actions)}[args.mode]
+    act = policy_act(args.mode, actor, teacher)
     win = REASONS.index("success")
     for f in args.frictions:
         reason, start = first_ends(cfg, act, 0, f, args.episodes, args.seed)

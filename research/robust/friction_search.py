@@ -18,12 +18,10 @@ import torch
 
 from astrostab.envs.terminations import REASONS
 from astrostab.teacher.search import _cem_all, _held_wins, _Job, _search_setup
-from astrostab.teacher.stage import scaled
-from astrostab.teacher.table import TiltTable, bins_per_axis
-from astrostab.train.policy import load_policy
+from astrostab.teacher.table import TiltTable
 
 sys.path.insert(0, str(Path(__file__).parent))
-from delay_probe import first_ends  # noqa: E402
+from delay_probe import first_ends, search_inputs  # noqa: E402
 
 
 def main() -> None:
@@ -36,15 +34,8 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=400)
     ap.add_argument("--seed", type=int, default=7)
     args = ap.parse_args()
-    _, cfg, _ = load_policy(args.policy)
-    payload = torch.load(args.policy, weights_only=True)
-    cfg = scaled(copy.deepcopy(cfg))
-    cfg.env.sim.backend, cfg.runner.device = "rollout", "cpu"
+    cfg, old, loop, max_deg, nb = search_inputs(args.policy)
     tc = cfg.teacher
-    max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
-    nb = bins_per_axis(tc, max_deg)
-    old = payload["teacher_table"].float()
-    loop = (payload["teacher_feedback"].float(), tc.feedback_damping_s)
     low = copy.deepcopy(cfg)
     low.env.domain.friction_scale = tuple(args.friction)
     sr = _search_setup(low, args.seed, max_deg, nb, args.bins)
