@@ -1,11 +1,14 @@
 """Why episodes time out under a friction scale: the success criteria's margins in the last second, and whether
 the base's speed there is a steady creep or a sway (research).
 
-    PYTHONPATH=src python research/friction/timeout_probe.py 1.5 [0.5 1.0] [--kd 2.0] [--teacher | --zero] [--fb-scale X] [--no-table] [--cone elliptic] [--impratio R]
+    PYTHONPATH=src python research/friction/timeout_probe.py 1.5 [0.5 1.0] [--kd 2.0] [--teacher | --zero]
+        [--fb-scale X] [--no-table] [--cone elliptic] [--impratio R] [--policy PATH]
 
 --teacher runs the policy file's teacher (its table by start attitude plus its feedback) instead of the student;
---zero the brace (action 0); --fb-scale scales the teacher's feedback, --no-table zeroes its table; --cone sets env.sim.cone (the policy file trained on `pyramidal`), --impratio
-MuJoCo's ratio of frictional to normal constraint impedance (elliptic cones only).
+--zero the brace (action 0); --fb-scale scales the teacher's feedback, --no-table zeroes its table; --cone sets
+env.sim.cone (the policy file trained on `pyramidal`), --impratio MuJoCo's ratio of frictional
+to normal constraint impedance (elliptic cones only);
+--policy the policy file (default: the shipped `stabilize.pt`).
 """
 
 from __future__ import annotations
@@ -24,14 +27,18 @@ from astrostab.train.policy import deterministic_actions, load_policy
 @torch.no_grad()
 def main() -> None:
     torch.set_num_threads(1)
-    actor, cfg, _ = load_policy("src/astrostab/assets/policies/stabilize.pt")
     argv = sys.argv[1:]
+    path = "src/astrostab/assets/policies/stabilize.pt"
+    if "--policy" in argv:
+        path = argv.pop(argv.index("--policy") + 1)
+        argv.remove("--policy")
+    actor, cfg, _ = load_policy(path)
     fb_scale = float(argv.pop(argv.index("--fb-scale") + 1)) if "--fb-scale" in argv else 1.0
     impratio = float(argv.pop(argv.index("--impratio") + 1)) if "--impratio" in argv else None
     cone = argv.pop(argv.index("--cone") + 1) if "--cone" in argv else cfg.env.sim.cone
     args = [a for a in argv if a not in ("--teacher", "--zero", "--fb-scale", "--no-table", "--impratio", "--cone")]
     mode = "teacher" if "--teacher" in sys.argv else "zero" if "--zero" in sys.argv else "student"
-    payload = torch.load("src/astrostab/assets/policies/stabilize.pt", weights_only=True)
+    payload = torch.load(path, weights_only=True)
     tc = cfg.teacher
     max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
     table = payload["teacher_table"] * (0.0 if "--no-table" in argv else 1.0)
@@ -74,7 +81,9 @@ def main() -> None:
                 break
         out = reason == REASONS.index("time_out")
         ends = {REASONS[i]: int((reason == i).sum()) for i in range(len(REASONS)) if int((reason == i).sum())}
-        print(f"{mode} (fb x{fb_scale}{', no table' if '--no-table' in argv else ''}), friction x{scale}, kd x{kd}, {cone} cone{'' if impratio is None else f', impratio {impratio}'}: {int((reason == REASONS.index('success')).sum())}/{n} success, "
+        setting = (f"{mode} (fb x{fb_scale}{', no table' if '--no-table' in argv else ''}), friction x{scale}, "
+                   f"kd x{kd}, {cone} cone{'' if impratio is None else f', impratio {impratio}'}")
+        print(f"{setting}: {int((reason == REASONS.index('success')).sum())}/{n} success, "
               f"{int(out.sum())} time-outs; thresholds v {p.lin_vel_min_mps} m/s, att {p.attitude_min_deg} deg, "
               f"w {p.ang_vel_min_radps} rad/s; ends {ends}", flush=True)
         if bool(out.any()):
