@@ -11,12 +11,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from astrostab.envs.terminations import REASONS
 from astrostab.teacher.search import _held_wins, _search_setup
-from astrostab.teacher.table import TiltTable
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
-from delay_probe import first_ends, search_inputs  # noqa: E402
+from delay_probe import search_inputs, teacher_wins  # noqa: E402
 
 
 def main() -> None:
@@ -44,12 +42,9 @@ def main() -> None:
         if n != b:
             new[b] = old[n]
             print(f"bin {b}: bin {n}'s offset kept ({own[b]} -> {w})", flush=True)
-    win = REASONS.index("success")
     for name, table in (("file's table", old), ("with neighbours", new)):
-        teacher = TiltTable(table, tc.bin_deg, max_deg, loop[0], tc.feedback_damping_s, by_start=True)
-        reason, _ = first_ends(cfg, lambda env, obs, t=teacher: t.act(env.state, env.start_quat), 0, 1.0,
-                               args.episodes)
-        print(f"{name}: teacher {int((reason == win).sum())}/{args.episodes} first episodes won", flush=True)
+        won = teacher_wins(cfg, table, loop[0], args.episodes)
+        print(f"{name}: teacher {won}/{args.episodes} first episodes won", flush=True)
 
 
 if __name__ == "__main__":

@@ -10,11 +10,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from astrostab.envs.terminations import REASONS
-from astrostab.teacher.table import TiltTable
-
 sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
-from delay_probe import first_ends, search_inputs  # noqa: E402
+from delay_probe import search_inputs, teacher_wins  # noqa: E402
 
 
 def main() -> None:
@@ -24,15 +21,11 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=400)
     args = ap.parse_args()
     runs = {"A": search_inputs(args.a), "B": search_inputs(args.b)}
-    cfg, _, _, max_deg, _ = runs["A"]
-    tc, win = cfg.teacher, REASONS.index("success")
+    cfg = runs["A"][0]
     for t in "AB":
         for j in "AB":
-            teacher = TiltTable(runs[t][1], tc.bin_deg, max_deg, runs[j][2][0], tc.feedback_damping_s, by_start=True)
-            reason, _ = first_ends(cfg, lambda env, obs, x=teacher: x.act(env.state, env.start_quat), 0, 1.0,
-                                   args.episodes)
-            print(f"{t}'s table, {j}'s feedback: {int((reason == win).sum())}/{args.episodes} first episodes won",
-                  flush=True)
+            won = teacher_wins(cfg, runs[t][1], runs[j][2][0], args.episodes)
+            print(f"{t}'s table, {j}'s feedback: {won}/{args.episodes} first episodes won", flush=True)
 
 
 if __name__ == "__main__":

@@ -20,13 +20,12 @@ from pathlib import Path
 
 import torch
 
-from astrostab.envs.terminations import REASONS
 from astrostab.robot import MIRROR_PERM, MIRROR_SIGN, NUM_JOINTS
 from astrostab.teacher.search import _cem_all, _held_wins, _Job, _search_setup
-from astrostab.teacher.table import TiltTable, mirror_partner
+from astrostab.teacher.table import mirror_partner
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
-from delay_probe import first_ends, search_inputs  # noqa: E402
+from delay_probe import search_inputs, teacher_wins  # noqa: E402
 
 
 def main() -> None:
@@ -74,12 +73,9 @@ def main() -> None:
             best[b], new[b] = w, means[k]
     print(f"held-out starts of the weak bins: {sum(own[b] for b in weak)} -> {sum(best[b] for b in weak)}; "
           f"{time.time() - t0:.0f} s", flush=True)
-    win = REASONS.index("success")
     for name, table in (("file's table", old), ("second refinement", new)):
-        teacher = TiltTable(table, tc.bin_deg, max_deg, loop[0], tc.feedback_damping_s, by_start=True)
-        reason, _ = first_ends(cfg, lambda env, obs, t=teacher: t.act(env.state, env.start_quat), 0, 1.0,
-                               args.episodes)
-        print(f"{name}: teacher {int((reason == win).sum())}/{args.episodes} first episodes won", flush=True)
+        won = teacher_wins(cfg, table, loop[0], args.episodes)
+        print(f"{name}: teacher {won}/{args.episodes} first episodes won", flush=True)
 
 
 if __name__ == "__main__":

@@ -70,6 +70,15 @@ def first_ends(cfg, act, delay: int, friction: float, episodes: int,
         env.close()
 
 
+def teacher_wins(cfg, table: torch.Tensor, feedback: torch.Tensor, episodes: int, friction: float = 1.0) -> int:
+    """First episodes of seed 1 that a teacher (offsets by start bin plus its feedback) wins, final level, no delay."""
+    tc = cfg.teacher
+    max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
+    teacher = TiltTable(table, tc.bin_deg, max_deg, feedback, tc.feedback_damping_s, by_start=True)
+    reason, _ = first_ends(cfg, lambda env, obs: teacher.act(env.state, env.start_quat), 0, friction, episodes)
+    return int((reason == REASONS.index("success")).sum())
+
+
 def run(cfg, act, delay: int, friction: float, episodes: int) -> dict[str, int]:
     """The count of each first end on seed 1."""
     reason, _ = first_ends(cfg, act, delay, friction, episodes)

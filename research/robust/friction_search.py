@@ -16,12 +16,10 @@ from pathlib import Path
 
 import torch
 
-from astrostab.envs.terminations import REASONS
 from astrostab.teacher.search import _cem_all, _held_wins, _Job, _search_setup
-from astrostab.teacher.table import TiltTable
 
 sys.path.insert(0, str(Path(__file__).parent))
-from delay_probe import first_ends, search_inputs  # noqa: E402
+from delay_probe import search_inputs, teacher_wins  # noqa: E402
 
 
 def main() -> None:
@@ -59,13 +57,10 @@ def main() -> None:
     for b in args.bins:
         new[b] = means[b]
     torch.save({"offsets": new}, f"/tmp/friction_search_{args.seed}_table.pt")
-    win = REASONS.index("success")
     for name, table in (("file's table", old), ("searched table", new)):
-        teacher = TiltTable(table, tc.bin_deg, max_deg, loop[0], tc.feedback_damping_s, by_start=True)
         for f in (1.0, 0.5):
-            reason, _ = first_ends(cfg, lambda env, obs, t=teacher: t.act(env.state, env.start_quat), 0, f,
-                                  args.episodes)
-            print(f"{name}, friction x{f:g}: {int((reason == win).sum())}/{args.episodes} success", flush=True)
+            won = teacher_wins(cfg, table, loop[0], args.episodes, f)
+            print(f"{name}, friction x{f:g}: {won}/{args.episodes} success", flush=True)
 
 
 if __name__ == "__main__":
