@@ -1,0 +1,112 @@
+"""Whether a weak bin wins more with two postures in time (research): each weak bin of a policy file's table
+searched by the refinement's CEM over a pair of offsets, the first held for `--switch` policy steps from the
+start and the second after it (the feedback on top of both), from the bin's offset twice; kept where it wins more
+of the bin's held-out starts; then the whole teacher with and without on fresh first episodes.
+
+    PYTHONPATH=src python research/reorient2/phase_probe.py POLICY.pt [--switch 50] [--below 0.85]
+        [--episodes 1000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+import astrostab.teacher.rollouts as rollouts
+from astrostab.envs.observations import relative_orientation
+from astrostab.envs.terminations import REASONS
+from astrostab.eval.protocol import eval_env_cfg
+from astrostab.robot import NUM_JOINTS
+from astrostab.tasks import make_env
+from astrostab.teacher.search import _cem_all, _held_wins, _Job, _search_setup
+from astrostab.teacher.table import attitude_bin, feedback_action
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
+from delay_probe import search_inputs  # noqa: E402
+
+SWITCH = [50]
+
+
+def two_phase_loop(env, actions: torch.Tensor, loop):
+    """run_held's policy for (N, 52) actions: the first 26 until SWITCH[0] steps into the episode, then the rest."""
+    feedback, damping = loop
+    s = env.state
+
+    def policy(obs):
+        early = (env.episode_length_buf < SWITCH[0])[:, None]
+        base = torch.where(early, actions[:, :NUM_JOINTS], actions[:, NUM_JOINTS:])
+        return feedback_action(base, relative_orientation(s), feedback, s.base_ang_vel, damping)
+    return policy
+
+
+@torch.no_grad()
+def phase_teacher_wins(cfg, pairs: torch.Tensor, loop, episodes: int, seed: int = 1) -> tuple[int, torch.Tensor,
+                                                                                              torch.Tensor]:
+    """First episodes won by the teacher holding pairs[b] (bins, 52) in its two phases, and each world's bin."""
+    tc = cfg.teacher
+    max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
+    env = make_env(cfg.task, cfg=eval_env_cfg(cfg.env), num_envs=episodes, seed=seed)
+    try:
+        env.curriculum.pin("final")
+        env.reset()
+        b = attitude_bin(env.start_quat, tc.bin_deg, max_deg, pairs.shape[0] // 3)
+        policy = two_phase_loop(env, pairs[b], loop)
+        ended = torch.zeros(episodes, dtype=torch.bool)
+        won = torch.zeros(episodes, dtype=torch.bool)
+        for _ in range(env.max_episode_length):
+            _, _, dones, _ = env.step(policy(None))
+            first = dones & ~ended
+            won |= first & (env.reason == REASONS.index("success"))
+            ended |= dones
+            if bool(ended.all()):
+                break
+        return int(won.sum()), won, b
+    finally:
+        env.close()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("policy")
+    ap.add_argument("--switch", type=int, default=50, help="policy steps of the first posture")
+    ap.add_argument("--below", type=float, default=0.85)
+    ap.add_argument("--episodes", type=int, default=1000)
+    ap.add_argument("--state", default="/tmp/phase_probe_state.pt")
+    args = ap.parse_args()
+    SWITCH[0] = args.switch
+    cfg, old, loop, max_deg, nb = search_inputs(args.policy)
+    tc, seed = cfg.teacher, cfg.runner.seed + 1
+    bins = [a * nb + i for a in tc.axes for i in range(nb)]
+    sr = _search_setup(cfg, seed, max_deg, nb, bins)
+    own = dict(zip(bins, _held_wins(sr, [(b, old[b]) for b in bins], loop), strict=True))
+    weak = [b for b in bins if own[b] < args.below * len(sr.splits[b][1])]
+    print(f"weak bins: {', '.join(f'{b} ({own[b]}/{len(sr.splits[b][1])})' for b in weak)}", flush=True)
+    rollouts.closed_loop = two_phase_loop  # run_held's policy: two postures in time
+    jobs, t0 = {}, time.time()
+    for b in weak:
+        g = torch.Generator().manual_seed(seed * 1009 + b + 6_000_013)
+        jobs[b] = _Job(sr.splits[b][2], old[b].repeat(2), torch.full((2 * NUM_JOINTS,), tc.init_std), g)
+    Path(args.state).unlink(missing_ok=True)
+    means = _cem_all(sr, jobs, tc, tc.refine_rounds, tc.refine_starts, loop, Path(args.state), "phase",
+                     lambda m: print(m, flush=True), t0)
+    wins = _held_wins(sr, [(b, means[b]) for b in weak], loop)
+    sr.env.close()
+    pairs = old.repeat(1, 2)
+    for b, w in zip(weak, wins, strict=True):
+        print(f"bin {b}: one posture {own[b]}, two in time {w} of {len(sr.splits[b][1])} held-out"
+              + (" (kept)" if w > own[b] else ""), flush=True)
+        if w > own[b]:
+            pairs[b] = means[b]
+    print(f"{time.time() - t0:.0f} s", flush=True)
+    for name, p in (("file's table", old.repeat(1, 2)), (f"two postures, switch at step {args.switch}", pairs)):
+        n, won, b = phase_teacher_wins(cfg, p, loop, args.episodes)
+        per = ", ".join(f"{k}: {int(won[b == k].sum())}/{int((b == k).sum())}" for k in weak)
+        print(f"{name}: teacher {n}/{args.episodes} first episodes won; weak bins {per}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
