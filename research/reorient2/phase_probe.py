@@ -3,8 +3,10 @@ searched by the refinement's CEM over a pair of offsets, the first held for `--s
 start and the second after it (the feedback on top of both), from the bin's offset twice; kept where it wins more
 of the bin's held-out starts; then the whole teacher with and without on fresh first episodes.
 
-    PYTHONPATH=src python research/reorient2/phase_probe.py POLICY.pt [--switch 50] [--below 0.85]
-        [--episodes 1000]
+    PYTHONPATH=src python research/reorient2/phase_probe.py POLICY.pt [--switch 50] [--contacts K]
+        [--below 0.85] [--episodes 1000]
+
+--contacts K also ends the first posture (latched) once K limbs touch the walls at once (the state's limb_wall).
 """
 
 from __future__ import annotations
@@ -29,15 +31,23 @@ sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
 from delay_probe import search_inputs  # noqa: E402
 
 SWITCH = [50]
+CONTACTS = [0]
+"""Where > 0: the first posture also ends (latched) once this many limbs touch the walls at once."""
 
 
 def two_phase_loop(env, actions: torch.Tensor, loop):
     """run_held's policy for (N, 52) actions: the first 26 until SWITCH[0] steps into the episode, then the rest."""
     feedback, damping = loop
     s = env.state
+    reached = torch.zeros(env.num_envs, dtype=torch.bool)
 
     def policy(obs):
-        early = (env.episode_length_buf < SWITCH[0])[:, None]
+        nonlocal reached
+        early = env.episode_length_buf < SWITCH[0]
+        if CONTACTS[0]:
+            reached = (reached & (env.episode_length_buf > 0)) | (s.limb_wall.sum(1) >= CONTACTS[0])
+            early = early & ~reached
+        early = early[:, None]
         base = torch.where(early, actions[:, :NUM_JOINTS], actions[:, NUM_JOINTS:])
         return feedback_action(base, relative_orientation(s), feedback, s.base_ang_vel, damping)
     return policy
@@ -73,11 +83,12 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("policy")
     ap.add_argument("--switch", type=int, default=50, help="policy steps of the first posture")
+    ap.add_argument("--contacts", type=int, default=0, help="end the first posture once this many limbs touch")
     ap.add_argument("--below", type=float, default=0.85)
     ap.add_argument("--episodes", type=int, default=1000)
     ap.add_argument("--state", default="/tmp/phase_probe_state.pt")
     args = ap.parse_args()
-    SWITCH[0] = args.switch
+    SWITCH[0], CONTACTS[0] = args.switch, args.contacts
     cfg, old, loop, max_deg, nb = search_inputs(args.policy)
     tc, seed = cfg.teacher, cfg.runner.seed + 1
     bins = [a * nb + i for a in tc.axes for i in range(nb)]
@@ -102,7 +113,8 @@ def main() -> None:
         if w > own[b]:
             pairs[b] = means[b]
     print(f"{time.time() - t0:.0f} s", flush=True)
-    for name, p in (("file's table", old.repeat(1, 2)), (f"two postures, switch at step {args.switch}", pairs)):
+    what = f"switch at step {args.switch}" + (f" or at {args.contacts} limbs on the walls" if args.contacts else "")
+    for name, p in (("file's table", old.repeat(1, 2)), (f"two postures, {what}", pairs)):
         n, won, b = phase_teacher_wins(cfg, p, loop, args.episodes)
         per = ", ".join(f"{k}: {int(won[b == k].sum())}/{int((b == k).sum())}" for k in weak)
         print(f"{name}: teacher {n}/{args.episodes} first episodes won; weak bins {per}", flush=True)
