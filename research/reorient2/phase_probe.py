@@ -21,14 +21,12 @@ import torch
 import astrostab.teacher.rollouts as rollouts
 from astrostab.envs.observations import relative_orientation
 from astrostab.envs.terminations import REASONS
-from astrostab.eval.protocol import eval_env_cfg
 from astrostab.robot import NUM_JOINTS
-from astrostab.tasks import make_env
-from astrostab.teacher.search import _cem_all, _held_wins, _Job, _search_setup
+from astrostab.teacher.search import _cem_all, _held_wins, _Job
 from astrostab.teacher.table import attitude_bin, feedback_action
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
-from delay_probe import search_inputs  # noqa: E402
+from delay_probe import first_ends, search_inputs, weak_bins  # noqa: E402
 
 SWITCH = [50]
 CONTACTS = [0]
@@ -53,30 +51,22 @@ def two_phase_loop(env, actions: torch.Tensor, loop):
     return policy
 
 
-@torch.no_grad()
 def phase_teacher_wins(cfg, pairs: torch.Tensor, loop, episodes: int, seed: int = 1) -> tuple[int, torch.Tensor,
                                                                                               torch.Tensor]:
     """First episodes won by the teacher holding pairs[b] (bins, 52) in its two phases, and each world's bin."""
     tc = cfg.teacher
     max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
-    env = make_env(cfg.task, cfg=eval_env_cfg(cfg.env), num_envs=episodes, seed=seed)
-    try:
-        env.curriculum.pin("final")
-        env.reset()
-        b = attitude_bin(env.start_quat, tc.bin_deg, max_deg, pairs.shape[0] // 3)
-        policy = two_phase_loop(env, pairs[b], loop)
-        ended = torch.zeros(episodes, dtype=torch.bool)
-        won = torch.zeros(episodes, dtype=torch.bool)
-        for _ in range(env.max_episode_length):
-            _, _, dones, _ = env.step(policy(None))
-            first = dones & ~ended
-            won |= first & (env.reason == REASONS.index("success"))
-            ended |= dones
-            if bool(ended.all()):
-                break
-        return int(won.sum()), won, b
-    finally:
-        env.close()
+    nb = pairs.shape[0] // 3
+    policy = []
+
+    def act(env, obs):
+        if not policy:  # the first call sees the state at reset
+            policy.append(two_phase_loop(env, pairs[attitude_bin(env.start_quat, tc.bin_deg, max_deg, nb)], loop))
+        return policy[0](obs)
+
+    reason, start = first_ends(cfg, act, 0, 1.0, episodes, seed)
+    won = reason == REASONS.index("success")
+    return int(won.sum()), won, attitude_bin(start, tc.bin_deg, max_deg, nb)
 
 
 def main() -> None:
@@ -91,11 +81,7 @@ def main() -> None:
     SWITCH[0], CONTACTS[0] = args.switch, args.contacts
     cfg, old, loop, max_deg, nb = search_inputs(args.policy)
     tc, seed = cfg.teacher, cfg.runner.seed + 1
-    bins = [a * nb + i for a in tc.axes for i in range(nb)]
-    sr = _search_setup(cfg, seed, max_deg, nb, bins)
-    own = dict(zip(bins, _held_wins(sr, [(b, old[b]) for b in bins], loop), strict=True))
-    weak = [b for b in bins if own[b] < args.below * len(sr.splits[b][1])]
-    print(f"weak bins: {', '.join(f'{b} ({own[b]}/{len(sr.splits[b][1])})' for b in weak)}", flush=True)
+    sr, own, weak = weak_bins(cfg, old, loop, max_deg, nb, args.below, seed)
     rollouts.closed_loop = two_phase_loop  # run_held's policy: two postures in time
     jobs, t0 = {}, time.time()
     for b in weak:

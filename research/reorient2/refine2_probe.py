@@ -21,11 +21,11 @@ from pathlib import Path
 import torch
 
 from astrostab.robot import MIRROR_PERM, MIRROR_SIGN, NUM_JOINTS
-from astrostab.teacher.search import _cem_all, _held_wins, _Job, _search_setup
+from astrostab.teacher.search import _cem_all, _held_wins, _Job
 from astrostab.teacher.table import mirror_partner
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
-from delay_probe import search_inputs, teacher_wins  # noqa: E402
+from delay_probe import search_inputs, teacher_wins, weak_bins  # noqa: E402
 
 
 def main() -> None:
@@ -44,11 +44,7 @@ def main() -> None:
         jac = torch.from_numpy(np.load(args.feedback)["jacobian"]).float()
         loop = (-cfg.teacher.feedback_gain * torch.linalg.pinv(jac), loop[1])
     tc, seed = cfg.teacher, cfg.runner.seed + 1
-    bins = [a * nb + i for a in tc.axes for i in range(nb)]
-    sr = _search_setup(cfg, seed, max_deg, nb, bins)
-    own = dict(zip(bins, _held_wins(sr, [(b, old[b]) for b in bins], loop), strict=True))
-    weak = [b for b in bins if own[b] < args.below * len(sr.splits[b][1])]
-    print(f"weak bins: {', '.join(f'{b} ({own[b]}/{len(sr.splits[b][1])})' for b in weak)}", flush=True)
+    sr, own, weak = weak_bins(cfg, old, loop, max_deg, nb, args.below, seed)
     perm, sign = list(MIRROR_PERM), torch.tensor(MIRROR_SIGN)
     jobs, t0 = {}, time.time()
     for b in weak:  # key: (bin, start); the CEM's jobs are keyed by an int, so 2 b + (0 own, 1 mirror)

@@ -18,10 +18,10 @@ from pathlib import Path
 import torch
 
 from astrostab.robot import NUM_JOINTS
-from astrostab.teacher.search import _cem_all, _held_wins, _Job, _search_setup
+from astrostab.teacher.search import _cem_all, _held_wins, _Job
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
-from delay_probe import search_inputs, teacher_wins  # noqa: E402
+from delay_probe import search_inputs, teacher_wins, weak_bins  # noqa: E402
 
 
 def main() -> None:
@@ -38,12 +38,8 @@ def main() -> None:
     wide = copy.deepcopy(cfg)
     wide.env.actions.residual_scale_rad = args.scale
     moved, wloop = old * r, (loop[0] * r, loop[1])
-    bins = [a * nb + i for a in tc.axes for i in range(nb)]
-    sr = _search_setup(wide, seed, max_deg, nb, bins)
-    own = dict(zip(bins, _held_wins(sr, [(b, moved[b]) for b in bins], wloop), strict=True))
-    weak = [b for b in bins if own[b] < args.below * len(sr.splits[b][1])]
-    print(f"at {args.scale} rad, weak bins: {', '.join(f'{b} ({own[b]}/{len(sr.splits[b][1])})' for b in weak)}",
-          flush=True)
+    print(f"at {args.scale} rad:", flush=True)
+    sr, own, weak = weak_bins(wide, moved, wloop, max_deg, nb, args.below, seed)
     jobs, t0 = {}, time.time()
     for b in weak:
         g = torch.Generator().manual_seed(seed * 1009 + b + 5_000_011)

@@ -18,47 +18,33 @@ import torch
 
 from astrostab.envs.observations import relative_orientation
 from astrostab.envs.terminations import REASONS
-from astrostab.eval.protocol import eval_env_cfg
 from astrostab.robot import NUM_JOINTS
-from astrostab.tasks import make_env
-from astrostab.teacher.search import _cem_all, _held_wins, _Job, _Search, _search_setup
+from astrostab.teacher.search import _cem_all, _held_wins, _Job, _Search
 from astrostab.teacher.table import attitude_bin, feedback_action
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
-from delay_probe import search_inputs  # noqa: E402
+from delay_probe import first_ends, search_inputs, weak_bins  # noqa: E402
 
 
-@torch.no_grad()
-def z_teacher_wins(cfg, table: torch.Tensor, ztable: torch.Tensor, thr: torch.Tensor, loop, episodes: int,
-                   seed: int = 1, friction: float = 1.0) -> tuple[int, torch.Tensor, torch.Tensor]:
+def z_teacher_wins(cfg, ztable: torch.Tensor, thr: torch.Tensor, loop, episodes: int, seed: int = 1,
+                   friction: float = 1.0) -> tuple[int, torch.Tensor, torch.Tensor]:
     """First episodes won by the teacher whose offset is ztable[2 b + high] (b the start's bin, high: the start's
-    root z above the bin's threshold), feedback on top; also each world's win and start bin."""
+    base z above the bin's threshold), feedback on top; also each world's win and start bin."""
     tc = cfg.teacher
     max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
-    nb = table.shape[0] // 3
-    env_cfg = eval_env_cfg(cfg.env)
-    env_cfg.domain.friction_scale = (friction, friction)
-    env = make_env(cfg.task, cfg=env_cfg, num_envs=episodes, seed=seed)
-    try:
-        env.curriculum.pin("final")
-        env.reset()
-        b = attitude_bin(env.start_quat, tc.bin_deg, max_deg, nb)
-        z = torch.as_tensor(env.sim.qpos, dtype=torch.float32)[:, 2]
-        offs = ztable[2 * b + (z > thr[b]).long()]
+    nb = ztable.shape[0] // 6
+    offs = []
+
+    def act(env, obs):
         s = env.state
-        ended = torch.zeros(episodes, dtype=torch.bool)
-        won = torch.zeros(episodes, dtype=torch.bool)
-        for _ in range(env.max_episode_length):
-            a = feedback_action(offs, relative_orientation(s), loop[0], s.base_ang_vel, loop[1])
-            _, _, dones, _ = env.step(a)
-            first = dones & ~ended
-            won |= first & (env.reason == REASONS.index("success"))
-            ended |= dones
-            if bool(ended.all()):
-                break
-        return int(won.sum()), won, b
-    finally:
-        env.close()
+        if not offs:  # the first call sees the state at reset
+            b = attitude_bin(env.start_quat, tc.bin_deg, max_deg, nb)
+            offs.append(ztable[2 * b + (s.base_pos[:, 2] > thr[b]).long()])
+        return feedback_action(offs[0], relative_orientation(s), loop[0], s.base_ang_vel, loop[1])
+
+    reason, start = first_ends(cfg, act, 0, friction, episodes, seed)
+    won = reason == REASONS.index("success")
+    return int(won.sum()), won, attitude_bin(start, tc.bin_deg, max_deg, nb)
 
 
 def main() -> None:
@@ -74,17 +60,13 @@ def main() -> None:
     args = ap.parse_args()
     cfg, old, loop, max_deg, nb = search_inputs(args.policy)
     tc, seed = cfg.teacher, cfg.runner.seed + 1
-    bins = [a * nb + i for a in tc.axes for i in range(nb)]
-    sr = _search_setup(cfg, seed, max_deg, nb, bins)
+    sr, _, weak = weak_bins(cfg, old, loop, max_deg, nb, args.below, seed)
     pool_z = sr.pool[0][:, 2].float()
     pool_bin = attitude_bin(sr.pool[0][:, 3:7].float(), tc.bin_deg, max_deg, nb)
     thr = torch.zeros(3 * nb)
     for b in range(3 * nb):
         if int((pool_bin == b).sum()):
             thr[b] = pool_z[pool_bin == b].median()
-    own = dict(zip(bins, _held_wins(sr, [(b, old[b]) for b in bins], loop), strict=True))
-    weak = [b for b in bins if own[b] < args.below * len(sr.splits[b][1])]
-    print(f"weak bins: {', '.join(f'{b} ({own[b]}/{len(sr.splits[b][1])})' for b in weak)}", flush=True)
     splits = {}
     for b in weak:  # key 2 b + half (0 low, 1 high); the stage's held-out / search split of the bin, halved by z
         gen, held, search = sr.splits[b]
@@ -114,7 +96,7 @@ def main() -> None:
     if args.out:
         torch.save({"ztable": ztable, "thr": thr, "table": old}, args.out)
     for name, zt in (("file's table", old.repeat_interleave(2, 0)), ("split by start height", ztable)):
-        n, won, b = z_teacher_wins(cfg, old, zt, thr, loop, args.episodes, friction=args.friction)
+        n, won, b = z_teacher_wins(cfg, zt, thr, loop, args.episodes, friction=args.friction)
         per = ", ".join(f"{k}: {int(won[b == k].sum())}/{int((b == k).sum())}" for k in weak)
         print(f"{name}: teacher {n}/{args.episodes} first episodes won; weak bins {per}", flush=True)
 

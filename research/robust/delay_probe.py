@@ -18,6 +18,7 @@ import torch
 from astrostab.envs.terminations import REASONS
 from astrostab.eval.protocol import eval_env_cfg
 from astrostab.tasks import make_env
+from astrostab.teacher.search import _held_wins, _search_setup
 from astrostab.teacher.stage import scaled
 from astrostab.teacher.table import TiltTable, bins_per_axis
 from astrostab.train.policy import deterministic_actions, load_policy
@@ -28,6 +29,29 @@ def policy_act(mode: str, actor, teacher: TiltTable):
     return {"teacher": lambda env, obs: teacher.act(env.state, env.start_quat),
             "student": lambda env, obs: deterministic_actions(actor, obs),
             "zero": lambda env, obs: torch.zeros(env.num_envs, env.num_actions)}[mode]
+
+
+def file_teacher(path: str):
+    """A policy file's actor, config, teacher (its table by start bin plus its feedback), final-level range and
+    bins per axis."""
+    actor, cfg, _ = load_policy(path)
+    payload = torch.load(path, weights_only=True)
+    tc = cfg.teacher
+    max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
+    teacher = TiltTable(payload["teacher_table"], tc.bin_deg, max_deg, payload["teacher_feedback"],
+                        tc.feedback_damping_s, by_start=True)
+    return actor, cfg, teacher, max_deg, bins_per_axis(tc, max_deg)
+
+
+def weak_bins(cfg, table: torch.Tensor, loop, max_deg: float, nb: int, below: float, seed: int):
+    """The stage's search setup for `seed` (its pool and each bin's held-out split), each searched bin's held-out
+    wins under `table` and `loop`, and the bins below `below` of their held-out starts (printed)."""
+    bins = [a * nb + i for a in cfg.teacher.axes for i in range(nb)]
+    sr = _search_setup(cfg, seed, max_deg, nb, bins)
+    own = dict(zip(bins, _held_wins(sr, [(b, table[b]) for b in bins], loop), strict=True))
+    weak = [b for b in bins if own[b] < below * len(sr.splits[b][1])]
+    print(f"weak bins: {', '.join(f'{b} ({own[b]}/{len(sr.splits[b][1])})' for b in weak)}", flush=True)
+    return sr, own, weak
 
 
 def search_inputs(path: str):

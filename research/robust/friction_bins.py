@@ -14,11 +14,10 @@ from pathlib import Path
 import torch
 
 from astrostab.envs.terminations import REASONS
-from astrostab.teacher.table import TiltTable, attitude_bin, bins_per_axis
-from astrostab.train.policy import load_policy
+from astrostab.teacher.table import attitude_bin
 
 sys.path.insert(0, str(Path(__file__).parent))
-from delay_probe import first_ends, policy_act  # noqa: E402
+from delay_probe import file_teacher, first_ends, policy_act  # noqa: E402
 
 
 def main() -> None:
@@ -30,13 +29,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    actor, cfg, _ = load_policy(args.policy)
-    payload = torch.load(args.policy, weights_only=True)
+    actor, cfg, teacher, max_deg, nb = file_teacher(args.policy)
     tc = cfg.teacher
-    max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
-    nb = bins_per_axis(tc, max_deg)
-    teacher = TiltTable(payload["teacher_table"], tc.bin_deg, max_deg, payload["teacher_feedback"],
-                        tc.feedback_damping_s, by_start=True)
     act = policy_act(args.mode, actor, teacher)
     win = REASONS.index("success")
     for f in args.frictions:

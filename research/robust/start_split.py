@@ -14,39 +14,23 @@ from pathlib import Path
 import torch
 
 from astrostab.envs.terminations import REASONS
-from astrostab.eval.protocol import eval_env_cfg
-from astrostab.tasks import make_env
-from astrostab.teacher.table import TiltTable, attitude_bin, bins_per_axis
-from astrostab.train.policy import load_policy
+from astrostab.teacher.table import attitude_bin
 
 sys.path.insert(0, str(Path(__file__).parent))
-from delay_probe import policy_act  # noqa: E402
+from delay_probe import file_teacher, first_ends, policy_act  # noqa: E402
 
 
-@torch.no_grad()
-def first_ends_with_starts(cfg, act, friction: float, episodes: int, seed: int):
-    """Each world's first end reason, its start attitude and its start state (base-frame v, w; world position)."""
-    env_cfg = eval_env_cfg(cfg.env)
-    env_cfg.domain.friction_scale = (friction, friction)
-    env = make_env(cfg.task, cfg=env_cfg, num_envs=episodes, seed=seed)
-    try:
-        env.curriculum.pin("final")
-        obs, _ = env.reset()
-        s = env.state
-        start = env.start_quat.clone()
-        x0 = {"v": s.base_lin_vel.clone(), "w": s.base_ang_vel.clone(), "p": s.base_pos.clone()}
-        ended = torch.zeros(episodes, dtype=torch.bool)
-        reason = torch.full((episodes,), -1)
-        for _ in range(env.max_episode_length):
-            obs, _, dones, _ = env.step(act(env, obs))
-            first = dones & ~ended
-            reason[first] = env.reason[first]
-            ended |= dones
-            if bool(ended.all()):
-                break
-        return reason, start, x0
-    finally:
-        env.close()
+def recording_start(act):
+    """`act` that also records, on its first call (the state at reset), each world's start state: base-frame v and
+    w, world position."""
+    x0 = {}
+
+    def wrapped(env, obs):
+        if not x0:
+            s = env.state
+            x0.update(v=s.base_lin_vel.clone(), w=s.base_ang_vel.clone(), p=s.base_pos.clone())
+        return act(env, obs)
+    return wrapped, x0
 
 
 def main() -> None:
@@ -61,20 +45,15 @@ def main() -> None:
     ap.add_argument("--load", default=None, help="read a --save file instead of running the episodes")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    actor, cfg, _ = load_policy(args.policy)
-    payload = torch.load(args.policy, weights_only=True)
+    actor, cfg, teacher, max_deg, nb = file_teacher(args.policy)
     tc = cfg.teacher
-    max_deg = float(max(cfg.env.curriculum.euler_range_max_deg))
-    nb = bins_per_axis(tc, max_deg)
-    teacher = TiltTable(payload["teacher_table"], tc.bin_deg, max_deg, payload["teacher_feedback"],
-                        tc.feedback_damping_s, by_start=True)
     if args.load:
         saved = torch.load(args.load, weights_only=True)
         reason, start, x0 = saved["reason"], saved["start"], {k: saved[k] for k in ("v", "w", "p")}
         args.episodes = len(reason)
     else:
-        reason, start, x0 = first_ends_with_starts(cfg, policy_act(args.mode, actor, teacher), args.friction,
-                                                   args.episodes, args.seed)
+        act, x0 = recording_start(policy_act(args.mode, actor, teacher))
+        reason, start = first_ends(cfg, act, 0, args.friction, args.episodes, args.seed)
     win = reason == REASONS.index("success")
     if args.save:
         torch.save({"reason": reason, "start": start, **x0}, args.save)

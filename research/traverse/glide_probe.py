@@ -25,13 +25,13 @@ GROUPS = [[_J[f"{s}_{j}"] for s in ("left", "right")] for j in
           ("leg_hip_pitch", "leg_knee", "leg_ankle_pitch", "arm_shoulder_pitch", "arm_elbow_pitch")]
 
 
-def posture(vals: list[float], direction: torch.Tensor) -> torch.Tensor:
-    """(N, 26) actions: the five sagittal pairs set to `vals`; hip, ankle and shoulder pitch flip with the
-    direction of travel (a push toward -x mirrors the one toward +x front to back)."""
+def postures(vals: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
+    """(N, 26) actions: per world the five sagittal pairs set to vals (N, 5); hip, ankle and shoulder pitch flip
+    with the direction of travel (a push toward -x mirrors the one toward +x front to back)."""
     a = torch.zeros(len(direction), 26)
-    for k, (g, v) in enumerate(zip(GROUPS, vals, strict=True)):
+    for k, g in enumerate(GROUPS):
         sign = direction if k in (0, 2, 3) else torch.ones_like(direction)
-        a[:, g] = (v * sign)[:, None]
+        a[:, g] = (vals[:, k] * sign)[:, None]
     return a.clamp(-1, 1)
 
 
@@ -63,7 +63,7 @@ def main() -> None:
     s = env.state
     direction = torch.sign(s.goal_pos[:, 0] - s.base_pos[:, 0])
     x0 = s.base_pos[:, 0].clone()
-    push, tuck = posture(a.push, direction), posture(a.tuck, direction)
+    push, tuck = (postures(torch.tensor(v).expand(a.envs, -1), direction) for v in (a.push, a.tuck))
     ended = torch.zeros(a.envs, dtype=torch.bool)
     reason = torch.full((a.envs,), -1)
     end_t = torch.zeros(a.envs)

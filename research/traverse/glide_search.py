@@ -23,20 +23,10 @@ from astrostab.teacher.table import feedback_action
 from astrostab.train.checkpoint import POLICY_KEYS, load_checkpoint
 
 sys.path.insert(0, str(Path(__file__).parent))
-from glide_probe import GROUPS  # noqa: E402
+from glide_probe import postures  # noqa: E402
 
 NUM = 12
 """push posture (5), push duration, tuck posture (5), catch distance; all in [-1, 1]."""
-
-
-def postures(vals: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
-    """(N, 26): per world the five sagittal pairs set to vals (N, 5); hip, ankle and shoulder pitch flip with
-    the direction of travel."""
-    a = torch.zeros(len(direction), 26)
-    for k, g in enumerate(GROUPS):
-        sign = direction if k in (0, 2, 3) else torch.ones_like(direction)
-        a[:, g] = (vals[:, k] * sign)[:, None]
-    return a.clamp(-1, 1)
 
 
 @torch.no_grad()
