@@ -13,19 +13,39 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
+from pathlib import Path
 
 import torch
 
 import astrostab
 from astrostab.envs.observations import relative_orientation
-from astrostab.envs.terminations import REASONS
-from astrostab.robot import JOINT_NAMES
+from astrostab.robot import JOINT_NAMES, LIMBS
 from astrostab.teacher.table import feedback_action
-from astrostab.train.checkpoint import POLICY_KEYS, load_checkpoint
+
+sys.path.insert(0, str(Path(__file__).parent))
+from glide_probe import ends_line, stabilize_feedback  # noqa: E402
 
 _J = {n: i for i, n in enumerate(JOINT_NAMES)}
 LIMB_ORDER = ("left_leg", "right_arm", "right_leg", "left_arm")
 """The crawl's beat: each limb lifts a quarter cycle after the one before."""
+WALL_COLUMN = [LIMBS.index(m.replace("leg", "foot").replace("arm", "hand")) for m in LIMB_ORDER]
+"""LIMB_ORDER's columns of the state's limb_wall (robot.LIMBS order)."""
+
+
+def limb_offsets(out: torch.Tensor, limb: str, s: torch.Tensor, u: torch.Tensor, a, direction: torch.Tensor) -> None:
+    """Write limb `limb`'s joint offsets (rad) into `out` (N, 26) for its place s and lift u (N,) toward
+    `direction`: a leg by hip, knee and ankle (the foot kept flat by `ankle`), an arm by shoulder and elbow."""
+    side = limb.split("_")[0]
+    if limb.endswith("leg"):
+        hip = a.sign_leg * a.leg * s * direction + a.hip_lift * u
+        knee = a.crouch_knee + a.lift * u
+        out[:, _J[f"{side}_leg_hip_pitch"]] = hip - 0.5 * a.crouch_knee
+        out[:, _J[f"{side}_leg_knee"]] = knee
+        out[:, _J[f"{side}_leg_ankle_pitch"]] = -a.ankle * (hip + 0.5 * knee)
+    else:
+        out[:, _J[f"{side}_arm_shoulder_pitch"]] = a.sign_arm * a.arm * s * direction + a.shoulder_lift * u
+        out[:, _J[f"{side}_arm_elbow_pitch"]] = -(a.crouch_elbow + a.elbow_lift * u)
 
 
 def crawl(t: torch.Tensor, a, direction: torch.Tensor) -> torch.Tensor:
@@ -38,17 +58,7 @@ def crawl(t: torch.Tensor, a, direction: torch.Tensor) -> torch.Tensor:
         u = torch.where(stance, 0.0, torch.sin(math.pi * (p - 0.75) / 0.25))
         if a.single:  # one limb lifted and held, the others planted, nothing swings
             s, u = torch.zeros_like(t), torch.full_like(t, float(limb == a.single))
-        side = limb.split("_")[0]
-        if limb.endswith("leg"):
-            hip = a.sign_leg * a.leg * s * direction + a.hip_lift * u
-            out[:, _J[f"{side}_leg_hip_pitch"]] = hip
-            knee = a.crouch_knee + a.lift * u
-            out[:, _J[f"{side}_leg_hip_pitch"]] = hip - 0.5 * a.crouch_knee
-            out[:, _J[f"{side}_leg_knee"]] = knee
-            out[:, _J[f"{side}_leg_ankle_pitch"]] = -a.ankle * (hip + 0.5 * knee)
-        else:
-            out[:, _J[f"{side}_arm_shoulder_pitch"]] = a.sign_arm * a.arm * s * direction + a.shoulder_lift * u
-            out[:, _J[f"{side}_arm_elbow_pitch"]] = -(a.crouch_elbow + a.elbow_lift * u)
+        limb_offsets(out, limb, s, u, a, direction)
     return out
 
 
@@ -67,10 +77,7 @@ class EventCrawl:
 
     def __call__(self, walls: torch.Tensor, direction: torch.Tensor, dt: float = 0.01) -> torch.Tensor:
         a, n = self.a, len(self.k)
-        order = [("left_hand", "right_hand", "left_foot", "right_foot").index(
-            {"left_leg": "left_foot", "right_leg": "right_foot", "left_arm": "left_hand", "right_arm": "right_hand"}[m])
-            for m in LIMB_ORDER]
-        on = walls[:, order] > 0  # (N, 4) in LIMB_ORDER
+        on = walls[:, WALL_COLUMN] > 0  # (N, 4) in LIMB_ORDER
         rows = torch.arange(n)
         self.timer += dt
         start = (self.phase == 0) & on.all(1)
@@ -89,16 +96,7 @@ class EventCrawl:
         u = (swing[:, None] & mine).float()
         out = torch.zeros(n, 26)
         for j, limb in enumerate(LIMB_ORDER):
-            side = limb.split("_")[0]
-            sj, uj = self.ramp * self.s[:, j], u[:, j]
-            if limb.endswith("leg"):
-                hip = a.sign_leg * a.leg * sj * direction
-                out[:, _J[f"{side}_leg_hip_pitch"]] = hip
-                out[:, _J[f"{side}_leg_knee"]] = a.lift * uj
-                out[:, _J[f"{side}_leg_ankle_pitch"]] = -a.ankle * (hip + 0.5 * a.lift * uj)
-            else:
-                out[:, _J[f"{side}_arm_shoulder_pitch"]] = a.sign_arm * a.arm * sj * direction + a.shoulder_lift * uj
-                out[:, _J[f"{side}_arm_elbow_pitch"]] = -a.elbow_lift * uj
+            limb_offsets(out, limb, self.ramp * self.s[:, j], u[:, j], a, direction)
         return out
 
 
@@ -137,9 +135,7 @@ def main() -> None:
     steps = round(a.seconds * 100)
     env = astrostab.make_env("traverse", num_envs=a.envs, seed=a.seed, overrides=[
         f"terminations.episode_length_steps={steps}", f"actions.residual_scale_rad={a.scale}"])
-    # stabilize.pt's feedback is in its 0.5 rad action units: the same correction in rad at this map
-    fb = a.fb * (0.5 / a.scale) * load_checkpoint("src/astrostab/assets/policies/stabilize.pt",
-                                                   POLICY_KEYS)["teacher_feedback"].float()
+    fb = a.fb * stabilize_feedback(a.scale)
     env.curriculum.pin(a.level if a.level == "final" else int(a.level))
     env.reset()
     s = env.state
@@ -188,12 +184,8 @@ def main() -> None:
         ended |= dones
         if bool(ended.all()):
             break
-    won = reason == REASONS.index("success")
-    ends = {REASONS[i]: int((reason == i).sum()) for i in range(len(REASONS)) if int((reason == i).sum())}
-    print(f"success {int(won.sum())}/{a.envs} (median {end_t[won].median() if won.any() else float('nan'):.1f} s); "
-          f"ends {ends}; closest to goal: mean {closest.mean():.2f} m, within 0.15 m {int((closest < 0.15).sum())}; "
-          f"contact share per limb (LH RH LF RF) {' '.join(f'{x:.2f}' for x in (walls / (t + 1)).tolist())}",
-          flush=True)
+    share = " ".join(f"{x:.2f}" for x in (walls / (t + 1)).tolist())
+    print(f"{ends_line(reason, end_t, closest)}; contact share per limb (LH RH LF RF) {share}", flush=True)
     if a.frames and shots:
         import numpy as np
         from PIL import Image

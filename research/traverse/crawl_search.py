@@ -15,11 +15,11 @@ from types import SimpleNamespace
 
 import torch
 from crawl_probe import crawl
+from glide_probe import stabilize_feedback
 
 import astrostab
 from astrostab.envs.observations import relative_orientation
 from astrostab.teacher.table import attitude_error_vector
-from astrostab.train.checkpoint import POLICY_KEYS, load_checkpoint
 
 NAMES = ("period", "leg", "arm", "lift", "hip_lift", "shoulder_lift", "ankle", "fb", "crouch_knee", "crouch_elbow",
          "elbow_lift")
@@ -77,7 +77,7 @@ def main() -> None:
                     help="initial mean of the held knee and elbow flexion")
     a = ap.parse_args()
     torch.set_num_threads(2)
-    fb0 = 0.5 * load_checkpoint("src/astrostab/assets/policies/stabilize.pt", POLICY_KEYS)["teacher_feedback"].float()
+    fb0 = stabilize_feedback(1.0)
     gen = torch.Generator().manual_seed(a.seed)
     mean = torch.tensor([2.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.5])
     if a.crouch:

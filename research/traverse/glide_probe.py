@@ -35,6 +35,21 @@ def postures(vals: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
     return a.clamp(-1, 1)
 
 
+def stabilize_feedback(scale_rad: float = 0.5) -> torch.Tensor:
+    """`stabilize.pt`'s attitude feedback (26, 3), rescaled from its 0.5 rad action units to a map of `scale_rad`."""
+    fb = load_checkpoint("src/astrostab/assets/policies/stabilize.pt", POLICY_KEYS)["teacher_feedback"].float()
+    return fb * (0.5 / scale_rad)
+
+
+def ends_line(reason: torch.Tensor, end_t: torch.Tensor, closest: torch.Tensor) -> str:
+    """Success, its median time, the end reasons and the closest approach to the goal of each world's first episode."""
+    won = reason == REASONS.index("success")
+    ends = {REASONS[i]: int((reason == i).sum()) for i in range(len(REASONS)) if int((reason == i).sum())}
+    median = float(end_t[won].median()) if bool(won.any()) else float("nan")
+    return (f"success {int(won.sum())}/{len(reason)} (median {median:.1f} s); ends {ends}; closest to goal: mean "
+            f"{closest.mean():.2f} m, within 0.15 m {int((closest < 0.15).sum())}")
+
+
 def floats(s: str) -> list[float]:
     return [float(x) for x in s.split(",")]
 
@@ -57,7 +72,7 @@ def main() -> None:
     steps = round(a.seconds * 100)
     env = astrostab.make_env("traverse", num_envs=a.envs, seed=a.seed,
                              overrides=[f"terminations.episode_length_steps={steps}", *a.overrides])
-    fb = a.fb * load_checkpoint("src/astrostab/assets/policies/stabilize.pt", POLICY_KEYS)["teacher_feedback"].float()
+    fb = a.fb * stabilize_feedback()
     env.curriculum.pin(a.level if a.level == "final" else int(a.level))
     env.reset()
     s = env.state
@@ -92,11 +107,7 @@ def main() -> None:
         ended |= dones
         if bool(ended.all()):
             break
-    won = reason == REASONS.index("success")
-    ends = {REASONS[i]: int((reason == i).sum()) for i in range(len(REASONS)) if int((reason == i).sum())}
-    print(f"success {int(won.sum())}/{a.envs} (median {end_t[won].median() if won.any() else float('nan'):.1f} s); "
-          f"ends {ends}; closest to goal: mean {closest.mean():.2f} m, within 0.15 m {int((closest < 0.15).sum())}; "
-          f"caught {int(caught.sum())}", flush=True)
+    print(f"{ends_line(reason, end_t, closest)}; caught {int(caught.sum())}", flush=True)
     env.close()
 
 
