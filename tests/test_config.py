@@ -390,6 +390,8 @@ def test_cpu_recipe_is_the_paper_plus_the_documented_differences():
         start = ["teacher.enabled=true", "teacher.mirror=true", "teacher.refine_below=0.85", "teacher.axes=0,1",
                  "teacher.feedback_gain=6", "teacher.feedback_damping_s=0.3",
                  "teacher.feedback_starts=1024",  # a fixed target: the feedback, then a table of the start's bins
+                 "teacher.dagger_delay_steps=0,2", "teacher.delay_feedback_scale=0.7,",
+                 "teacher.delay_feedback_damping_s=0.15,",  # DAgger under a delay, its feedback by delay (CTX1)
                  "runner.max_iterations=1"]  # PPO's first iteration, then the stage (SP1R's rule)
         own = differences + (table if task == "stabilize" else start)
         assert to_dict(validate(cpu(task))) == to_dict(apply_overrides(paper(task), own))

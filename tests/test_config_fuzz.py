@@ -91,7 +91,7 @@ def _mutate(data: dict, field: Field, value, index: int) -> str:
         node[name] = value
         return field.key
     items = list(node[name])
-    items[index] = value
+    items[index:index + 1] = [value]  # an empty tuple in the preset gets one element
     node[name] = items
     return f"{field.key}[{index}]"
 
@@ -135,7 +135,8 @@ def test_every_bad_value_of_every_numeric_field_names_key_and_range():
 
 def _override(data: dict, field: Field) -> str:
     value = _get(data, field.key)
-    text = ",".join(_text(v) for v in value) if isinstance(value, list) else _text(value)
+    text = ",".join(_text(v) for v in value) + ("," if len(value) == 1 else "") if isinstance(value, list) \
+        else _text(value)
     return f"{field.key}={text}"
 
 

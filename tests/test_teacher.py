@@ -552,3 +552,49 @@ def test_the_stage_teaches_with_the_identified_feedback_and_the_student_keeps_it
     assert taught[0][0] is gain and taught[0][1] == 0.4, "DAgger's labels come from the table with its feedback"
     _, _, payload = load_policy(run / teacher.STUDENT_FILE)
     assert torch.equal(payload["teacher_feedback"], gain)
+
+
+def test_a_world_with_an_action_delay_is_taught_with_that_delays_feedback():
+    gain = torch.zeros(26, 3)
+    gain[5, 0] = -2.0
+    table = teacher.TiltTable(torch.full((30, 26), 0.1), 5.0, 25.0, feedback=gain, damping=0.3, by_start=True)
+    cfg = cpu()
+    env = make_env(cfg=cfg.env, num_envs=4, seed=5)
+    try:
+        env.curriculum.pin("final")
+        env.reset()
+        s, start = env.state, env.start_quat
+        nominal = table.act(s, start)
+        assert torch.equal(table.act(s, start, torch.tensor([0, 1, 2, 3])), nominal), "no schedule: delay ignored"
+        table.delayed = [(1.0, 0.2), (0.5, 0.1)]
+        a = table.act(s, start, torch.tensor([0, 1, 2, 3]))
+        from astrostab.envs.observations import relative_orientation
+
+        def at(scale: float, damping: float) -> torch.Tensor:
+            return teacher.table.feedback_action(table(start), relative_orientation(s), scale * gain, s.base_ang_vel,
+                                                 damping)
+
+        assert torch.equal(a[0], nominal[0]), "no delay: the nominal feedback"
+        assert torch.equal(a[1], at(1.0, 0.2)[1]), "1 step: the first entry"
+        assert torch.equal(a[2], at(0.5, 0.1)[2]) and torch.equal(a[3], at(0.5, 0.1)[3]), "2 and more: the last"
+        assert not torch.equal(a[2], nominal[2]), "and the entries change what the teacher does"
+    finally:
+        env.close()
+
+
+def test_dagger_draws_its_own_action_delay_and_shows_the_teacher_each_worlds(monkeypatch):
+    cfg = apply_overrides(cpu(), ["teacher.dagger_rounds=0", "teacher.dagger_envs=16", "teacher.dagger_steps=4",
+                                  "teacher.dagger_delay_steps=1,2"])
+    seen: list[torch.Tensor] = []
+
+    class Spy(teacher.TiltTable):
+        def act(self, s, start_quat=None, delays=None):
+            seen.append(delays.clone())
+            return super().act(s, start_quat, delays)
+
+    teacher.distill(cfg, build_actor(cfg), Spy(torch.zeros(30, 26), 5.0, 25.0), seed=1, log=lambda m: None)
+    assert seen and all(((d >= 1) & (d <= 2)).all() for d in seen), seen
+    assert len(torch.unique(seen[0])) == 2, "both delays drawn across the worlds"
+    assert cfg.env.domain.action_delay_steps == (0, 0), "the run's own env config is left as it was"
+    with pytest.raises(ConfigError, match=r"delay_feedback_damping_s"):
+        apply_overrides(cpu(), ["teacher.delay_feedback_scale=0.7,"])

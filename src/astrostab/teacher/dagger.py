@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 
@@ -22,7 +23,7 @@ def _collect(env: AstroEnv, actor: MLPModel, teacher: TiltTable, tc: TeacherCfg,
     n, row, wins, ends = env.num_envs, 0, 0, 0
     for t in range(tc.dagger_steps):
         keep = t % tc.sample_every == 0
-        label = teacher.act(env.state, env.start_quat) if keep or use_teacher else None
+        label = teacher.act(env.state, env.start_quat, env.domain.delays) if keep or use_teacher else None
         if keep:
             xs[row : row + n], ys[row : row + n] = obs["actor"], label
             row += n
@@ -34,9 +35,14 @@ def _collect(env: AstroEnv, actor: MLPModel, teacher: TiltTable, tc: TeacherCfg,
 def distill(cfg: TrainCfg, actor: MLPModel, teacher: TiltTable, seed: int,
             log: Callable[[str], None] = print) -> MLPModel:
     """DAgger: round 0 rolls out the teacher, later rounds the student; the actor's mean is regressed (MSE) on
-    the teacher's action over all rounds so far. The observation normaliser stays as PPO left it."""
+    the teacher's action over all rounds so far. The observation normaliser stays as PPO left it. The worlds draw
+    `teacher.dagger_delay_steps` of action delay where that is set, and the teacher reads each world's delay."""
     tc = cfg.teacher
-    env = METER.make_env(cfg.task, cfg.env, num_envs=tc.dagger_envs, seed=seed)
+    env_cfg = cfg.env
+    if tc.dagger_delay_steps[1] > 0:  # DAgger's own delay: the student learns to act on what a delay does
+        env_cfg = copy.deepcopy(cfg.env)
+        env_cfg.domain.action_delay_steps = tc.dagger_delay_steps
+    env = METER.make_env(cfg.task, env_cfg, num_envs=tc.dagger_envs, seed=seed)
     env.curriculum.pin("final")
     env.reset()
     opt = torch.optim.Adam(actor.mlp.parameters(), lr=tc.learning_rate)

@@ -114,7 +114,10 @@ def plan(cfg: TrainCfg) -> list[Part]:
         if tc.mirror and mirrored:
             parts.append(Part("mirror", f"{mirrored} roll/yaw bins try their partner's mirror image",
                               math.ceil(mirrored * 2 * held / worlds), worlds, ep, length=EPISODE_SHARE))
-    parts.append(Part("dagger", f"{tc.dagger_rounds + 1} rollouts of {tc.dagger_envs} envs x {tc.dagger_steps} steps",
+    lo, hi = tc.dagger_delay_steps
+    delay = f", {lo}-{hi} steps of action delay" if hi > 0 else ""
+    parts.append(Part("dagger", f"{tc.dagger_rounds + 1} rollouts of {tc.dagger_envs} envs x {tc.dagger_steps} steps"
+                      f"{delay}",
                       tc.dagger_rounds + 1, tc.dagger_envs, tc.dagger_steps))
     return parts
 
@@ -268,6 +271,7 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
     loop = None if feedback is None else (feedback, tc.feedback_damping_s)
     table = _measured("search", log, search_table, cfg, run_dir / TABLE_FILE, seed + 1, log, loop=loop)
     table.feedback, table.damping = feedback, tc.feedback_damping_s if feedback is not None else 0.0
+    table.delayed = list(zip(tc.delay_feedback_scale, tc.delay_feedback_damping_s, strict=True))
     table.by_start = True  # the bin of the start's attitude: a target that is the start has the same one
     actor = build_actor(cfg)
     actor.load_state_dict({k: v.cpu() for k, v in payload["actor_state_dict"].items()})

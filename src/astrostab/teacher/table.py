@@ -56,6 +56,7 @@ class TiltTable:
         self.feedback, self.damping = feedback, damping
         self.by_start = by_start  # the bin of the start's attitude (a fixed target tells no starts apart)
         self.nb = offsets.shape[0] // 3
+        self.delayed: list[tuple[float, float]] = []  # (gain scale, damping) per delay step 1, 2, ... (privileged)
 
     def __call__(self, target_quat: torch.Tensor, q_diff: torch.Tensor | None = None,
                  ang_vel: torch.Tensor | None = None) -> torch.Tensor:
@@ -64,11 +65,23 @@ class TiltTable:
             return a
         return feedback_action(a, q_diff, self.feedback, ang_vel, self.damping)
 
-    def act(self, s: MdpState, start_quat: torch.Tensor | None = None) -> torch.Tensor:
+    def act(self, s: MdpState, start_quat: torch.Tensor | None = None,
+            delays: torch.Tensor | None = None) -> torch.Tensor:
+        """The teacher's action; where `delays` (each world's action delay, policy steps) is given and `delayed`
+        is set, a world with a delay of k >= 1 gets the feedback of `delayed`'s k-th entry (the last for more)."""
         key = start_quat if self.by_start else s.target_quat
         if self.feedback is None:
             return self(key)
-        return self(key, relative_orientation(s), s.base_ang_vel)
+        q_diff = relative_orientation(s)
+        a = self(key, q_diff, s.base_ang_vel)
+        if delays is None or not self.delayed:
+            return a
+        base = self(key)
+        for k, (scale, damping) in enumerate(self.delayed, start=1):
+            late = (delays >= k) if k == len(self.delayed) else (delays == k)
+            a = torch.where(late[:, None], feedback_action(base, q_diff, scale * self.feedback, s.base_ang_vel,
+                                                           damping), a)
+        return a
 
 Loop = tuple[torch.Tensor, float]
 """(feedback (26, 3), damping s): the teacher's attitude feedback, added to a search's constant actions."""

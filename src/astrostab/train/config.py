@@ -168,6 +168,15 @@ class TeacherCfg:
     """Final-level starts on which J is identified (each under the brace and 3 perturbed copies of it)."""
     feedback_std: float = bounded(0.05, 0.0, 1.0, open_lo=True)
     """Std of the identification's perturbations of the offset (action space)."""
+    dagger_delay_steps: tuple[int, int] = bounded((0, 0), 0, 10)
+    """Action delay (policy steps) that DAgger's worlds draw, U{lo, ..., hi} per world, where hi > 0 (the search
+    stays on the model it was given); 0, 0: DAgger's worlds draw the env's own `env.domain.action_delay_steps`."""
+    delay_feedback_scale: tuple[float, ...] = bounded((), 0.0, 10.0)
+    """Privileged, as the start attitude: a world whose drawn delay is k >= 1 policy steps is taught with the
+    feedback times the k-th entry (the last for longer delays), since a delay undoes a high-gain correction
+    (docs/experiments.md, CTX1); (): the feedback ignores the delay."""
+    delay_feedback_damping_s: tuple[float, ...] = bounded((), 0.0, 100.0)
+    """tau of that feedback, per delay step as `delay_feedback_scale` (same length)."""
     dagger_rounds: int = bounded(8, 0, 1000)
     """Student rollouts after the teacher's (round 0); each is labelled by the teacher and added."""
     dagger_envs: int = bounded(128, 1, 1_000_000)
@@ -184,6 +193,15 @@ class TeacherCfg:
     """Samples per gradient step."""
 
     def check(self, prefix: str) -> None:
+        if len(self.delay_feedback_scale) != len(self.delay_feedback_damping_s):
+            raise ConfigError(
+                f"config keys '{prefix}.delay_feedback_scale' and '{prefix}.delay_feedback_damping_s' need one entry "
+                f"per delay step each, got {len(self.delay_feedback_scale)} and {len(self.delay_feedback_damping_s)}"
+            )
+        lo, hi = self.dagger_delay_steps
+        if lo > hi:
+            raise ConfigError(f"config key '{prefix}.dagger_delay_steps' must be [low, high] with low <= high, "
+                              f"got {[lo, hi]}")
         if self.elite > self.population:
             raise ConfigError(
                 f"config key '{prefix}.elite' = {self.elite} must not exceed '{prefix}.population' = {self.population}"
@@ -256,6 +274,9 @@ ADDED_KEYS = (
     "env.curriculum.goal_distance_max_m",
     "env.curriculum.goal_distance_step_m",
     "env.rewards.goal_progress",
+    "teacher.dagger_delay_steps",
+    "teacher.delay_feedback_scale",
+    "teacher.delay_feedback_damping_s",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 

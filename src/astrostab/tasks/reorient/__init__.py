@@ -18,9 +18,13 @@ MDP = dataclasses.replace(STABILIZE_MDP, target=TargetAttitude("fixed", (1.0, 0.
 def cpu() -> TrainCfg:
     """The shared 2-core recipe with a strong feedback toward the fixed target first, identified on more
     starts, then postures per start bin searched with it in the loop (docs/experiments.md). One PPO iteration:
-    PPO never leaves level 9 here, and DAgger from its first iteration's actor does as well as from its 75th."""
+    PPO never leaves level 9 here, and DAgger from its first iteration's actor does as well as from its 75th.
+    DAgger's worlds draw 0-2 policy steps of action delay, and a delayed world is taught with a lower, less
+    damped feedback, since a delay undoes the strong one (CTX1)."""
     cfg = cpu_base("reorient")
-    cfg.teacher.feedback_gain, cfg.teacher.feedback_starts = 6.0, 1024
+    t = cfg.teacher
+    t.feedback_gain, t.feedback_starts = 6.0, 1024
+    t.dagger_delay_steps, t.delay_feedback_scale, t.delay_feedback_damping_s = (0, 2), (0.7,), (0.15,)
     cfg.runner.max_iterations = 1
     return cfg
 
