@@ -566,7 +566,7 @@ def test_a_world_with_an_action_delay_is_taught_with_that_delays_feedback():
         s, start = env.state, env.start_quat
         nominal = table.act(s, start)
         assert torch.equal(table.act(s, start, torch.tensor([0, 1, 2, 3])), nominal), "no schedule: delay ignored"
-        table.delayed = [(1.0, 0.2), (0.5, 0.1)]
+        table.delayed = [(1.0 * gain, 0.2), (0.5 * gain, 0.1)]
         a = table.act(s, start, torch.tensor([0, 1, 2, 3]))
         from astrostab.envs.observations import relative_orientation
 

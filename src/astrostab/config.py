@@ -31,6 +31,14 @@ def bounded(default: Any, lo: float | None = None, hi: float | None = None, *, o
     return dataclasses.field(default=default, metadata=meta)
 
 
+def check_ordered(cfg: Any, prefix: str, keys: tuple[str, ...]) -> None:
+    """Each of `keys` of `cfg` is a [low, high] pair with low <= high, or a one-line ConfigError naming it."""
+    for key in keys:
+        lo, hi = getattr(cfg, key)
+        if lo > hi:
+            raise ConfigError(f"config key '{prefix}.{key}' must be [low, high] with low <= high, got {[lo, hi]}")
+
+
 def _range_text(lo: float | None, hi: float | None, open_lo: bool) -> str:
     left = "(" if open_lo or lo is None else "["
     return f"{left}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]"

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from astrostab.config import ConfigError, bounded
+from astrostab.config import ConfigError, bounded, check_ordered
 
 
 @dataclass
@@ -239,10 +239,7 @@ class RandomizationCfg:
     uniformly random direction, by the same angle."""
 
     def check(self, prefix: str) -> None:
-        for key in ("base_pos_x_m", "base_pos_yz_m"):
-            lo, hi = getattr(self, key)
-            if lo > hi:
-                raise ConfigError(f"config key '{prefix}.{key}' must be [low, high] with low <= high")
+        check_ordered(self, prefix, ("base_pos_x_m", "base_pos_yz_m"))
 
 
 @dataclass
@@ -282,11 +279,8 @@ class DomainCfg:
     """When the kick comes: U[lo, hi] seconds into the episode."""
 
     def check(self, prefix: str) -> None:
-        for key in ("mass_scale", "friction_scale", "kp_scale", "kd_scale", "torque_limit_scale",
-                    "action_delay_steps", "push_mps", "push_window_s"):
-            lo, hi = getattr(self, key)
-            if lo > hi:
-                raise ConfigError(f"config key '{prefix}.{key}' must be [low, high] with low <= high, got {[lo, hi]}")
+        check_ordered(self, prefix, ("mass_scale", "friction_scale", "kp_scale", "kd_scale", "torque_limit_scale",
+                                     "action_delay_steps", "push_mps", "push_window_s"))
 
 
 @dataclass

@@ -44,6 +44,9 @@ def feedback_action(base: torch.Tensor, q_diff: torch.Tensor, feedback: torch.Te
         e = e + damping * ang_vel
     return (base + e @ feedback.T).clamp(-1.0, 1.0)
 
+Loop = tuple[torch.Tensor, float]
+"""(feedback (26, 3), damping s): the teacher's attitude feedback, added to a search's constant actions."""
+
 class TiltTable:
     """The teacher: a brace offset (action space) per attitude bin, read from the episode's target attitude (or,
     `by_start`, its start attitude), plus (where `feedback` is given, (26, 3)) a linear correction of what the actor
@@ -56,7 +59,7 @@ class TiltTable:
         self.feedback, self.damping = feedback, damping
         self.by_start = by_start  # the bin of the start's attitude (a fixed target tells no starts apart)
         self.nb = offsets.shape[0] // 3
-        self.delayed: list[tuple[float, float]] = []  # (gain scale, damping) per delay step 1, 2, ... (privileged)
+        self.delayed: list[Loop] = []  # the feedback and damping per delay step 1, 2, ... (privileged)
 
     def __call__(self, target_quat: torch.Tensor, q_diff: torch.Tensor | None = None,
                  ang_vel: torch.Tensor | None = None) -> torch.Tensor:
@@ -72,19 +75,14 @@ class TiltTable:
         key = start_quat if self.by_start else s.target_quat
         if self.feedback is None:
             return self(key)
-        q_diff = relative_orientation(s)
-        a = self(key, q_diff, s.base_ang_vel)
-        if delays is None or not self.delayed:
+        base, q_diff = self(key), relative_orientation(s)
+        a = feedback_action(base, q_diff, self.feedback, s.base_ang_vel, self.damping)
+        if delays is None:
             return a
-        base = self(key)
-        for k, (scale, damping) in enumerate(self.delayed, start=1):
+        for k, (feedback, damping) in enumerate(self.delayed, start=1):
             late = (delays >= k) if k == len(self.delayed) else (delays == k)
-            a = torch.where(late[:, None], feedback_action(base, q_diff, scale * self.feedback, s.base_ang_vel,
-                                                           damping), a)
+            a = torch.where(late[:, None], feedback_action(base, q_diff, feedback, s.base_ang_vel, damping), a)
         return a
-
-Loop = tuple[torch.Tensor, float]
-"""(feedback (26, 3), damping s): the teacher's attitude feedback, added to a search's constant actions."""
 
 class SavedTable(NamedTuple):
     offsets: torch.Tensor  # what the teacher holds: the search's results, after the mirror pass if `mirrored`

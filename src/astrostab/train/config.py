@@ -11,7 +11,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from astrostab.config import ConfigError, bounded, from_dict, to_dict
+from astrostab.config import ConfigError, bounded, check_ordered, from_dict, to_dict
 from astrostab.envs.config import EnvCfg
 
 
@@ -198,10 +198,7 @@ class TeacherCfg:
                 f"config keys '{prefix}.delay_feedback_scale' and '{prefix}.delay_feedback_damping_s' need one entry "
                 f"per delay step each, got {len(self.delay_feedback_scale)} and {len(self.delay_feedback_damping_s)}"
             )
-        lo, hi = self.dagger_delay_steps
-        if lo > hi:
-            raise ConfigError(f"config key '{prefix}.dagger_delay_steps' must be [low, high] with low <= high, "
-                              f"got {[lo, hi]}")
+        check_ordered(self, prefix, ("dagger_delay_steps",))
         if self.elite > self.population:
             raise ConfigError(
                 f"config key '{prefix}.elite' = {self.elite} must not exceed '{prefix}.population' = {self.population}"
