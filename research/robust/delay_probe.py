@@ -43,6 +43,23 @@ def file_teacher(path: str):
     return actor, cfg, teacher, max_deg, bins_per_axis(tc, max_deg)
 
 
+def distill_file(policy: str, out: str, cfg, actor, teacher, seed: int, overrides: list[str] = ()) -> None:
+    """DAgger from a policy file's actor with `teacher` (the stage's sizes, rollout backend, CPU, `overrides` on
+    top), written to `out` as the policy file with the distilled actor."""
+    from astrostab.config import apply_overrides
+    from astrostab.teacher.dagger import distill
+    from astrostab.train.checkpoint import save_checkpoint
+
+    dcfg = apply_overrides(scaled(copy.deepcopy(cfg)), list(overrides))
+    dcfg.env.sim.backend, dcfg.runner.device = "rollout", "cpu"
+    print(f"DAgger: {dcfg.teacher.dagger_rounds} rounds of {dcfg.teacher.dagger_envs} worlds; domain "
+          f"{dcfg.env.domain}; delay {dcfg.teacher.dagger_delay_steps}", flush=True)
+    distill(dcfg, actor, teacher, seed)
+    payload = torch.load(policy, weights_only=True)
+    save_checkpoint({**payload, "actor_state_dict": actor.state_dict()}, out)
+    print(f"wrote {out}", flush=True)
+
+
 def weak_bins(cfg, table: torch.Tensor, loop, max_deg: float, nb: int, below: float, seed: int):
     """The stage's search setup for `seed` (its pool and each bin's held-out split), each searched bin's held-out
     wins under `table` and `loop`, and the bins below `below` of their held-out starts (printed)."""

@@ -11,15 +11,9 @@ OUT.pt is the policy file with the distilled actor: `astrostab eval` and `astros
 from __future__ import annotations
 
 import argparse
-import copy
 
 import torch
-from delay_probe import file_teacher
-
-from astrostab.config import apply_overrides
-from astrostab.teacher.dagger import distill
-from astrostab.teacher.stage import scaled
-from astrostab.train.checkpoint import save_checkpoint
+from delay_probe import distill_file, file_teacher
 
 
 def main() -> None:
@@ -31,17 +25,8 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     actor, cfg, teacher, _, _ = file_teacher(args.policy)
-    tc = cfg.teacher
-    teacher.delayed = [(s * teacher.feedback, d) for s, d in zip(tc.delay_feedback_scale,
-                                                                tc.delay_feedback_damping_s, strict=True)]
-    dcfg = apply_overrides(scaled(copy.deepcopy(cfg)), args.set)
-    dcfg.env.sim.backend, dcfg.runner.device = "rollout", "cpu"
-    print(f"DAgger: {dcfg.teacher.dagger_rounds} rounds of {dcfg.teacher.dagger_envs} worlds; domain "
-          f"{dcfg.env.domain}; delay {dcfg.teacher.dagger_delay_steps}", flush=True)
-    distill(dcfg, actor, teacher, args.seed)
-    payload = torch.load(args.policy, weights_only=True)
-    save_checkpoint({**payload, "actor_state_dict": actor.state_dict()}, args.out)
-    print(f"wrote {args.out}", flush=True)
+    teacher.teach_delays(cfg.teacher)
+    distill_file(args.policy, args.out, cfg, actor, teacher, args.seed, args.set)
 
 
 if __name__ == "__main__":

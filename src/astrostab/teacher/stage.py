@@ -271,9 +271,7 @@ def run_stage(cfg: TrainCfg, run_dir: Path, payload: dict, log: Callable[[str], 
     loop = None if feedback is None else (feedback, tc.feedback_damping_s)
     table = _measured("search", log, search_table, cfg, run_dir / TABLE_FILE, seed + 1, log, loop=loop)
     table.feedback, table.damping = feedback, tc.feedback_damping_s if feedback is not None else 0.0
-    if feedback is not None:  # a delayed world's feedback, scaled once here (privileged: DAgger reads the delay)
-        table.delayed = [(scale * feedback, d) for scale, d in
-                         zip(tc.delay_feedback_scale, tc.delay_feedback_damping_s, strict=True)]
+    table.teach_delays(tc)  # a delayed world's feedback, scaled once here (privileged: DAgger reads the delay)
     table.by_start = True  # the bin of the start's attitude: a target that is the start has the same one
     actor = build_actor(cfg)
     actor.load_state_dict({k: v.cpu() for k, v in payload["actor_state_dict"].items()})

@@ -61,6 +61,13 @@ class TiltTable:
         self.nb = offsets.shape[0] // 3
         self.delayed: list[Loop] = []  # the feedback and damping per delay step 1, 2, ... (privileged)
 
+    def teach_delays(self, tc: TeacherCfg) -> None:
+        """`delayed` from the config: the feedback times `delay_feedback_scale`'s k-th entry, with that step's
+        damping (none without a feedback)."""
+        self.delayed = [] if self.feedback is None else [
+            (scale * self.feedback, d) for scale, d in zip(tc.delay_feedback_scale, tc.delay_feedback_damping_s,
+                                                           strict=True)]
+
     def __call__(self, target_quat: torch.Tensor, q_diff: torch.Tensor | None = None,
                  ang_vel: torch.Tensor | None = None) -> torch.Tensor:
         a = self.offsets[attitude_bin(target_quat, self.bin_deg, self.max_deg, self.nb)]
