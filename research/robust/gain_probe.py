@@ -1,0 +1,70 @@
+"""Whether a softer or stiffer limb holds the catch on a slipperier capsule (research, session 38, GN1): a policy
+file's teacher (or student) on the first episodes of seed 1 at the final level, friction x0.5, under the robot's kp
+and kd scaled (every actuator), so that a compliant catch can be told from a posture.
+
+    PYTHONPATH=src python research/robust/gain_probe.py POLICY.pt [--mode teacher|student] [--kp 1 0.8]
+        [--kd 1 0.5] [--frictions 0.5] [--episodes 200]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+from delay_probe import file_teacher, policy_act
+
+from astrostab.envs.terminations import REASONS
+from astrostab.eval.protocol import eval_env_cfg
+from astrostab.tasks import make_env
+
+
+@torch.no_grad()
+def wins(cfg, act, friction: float, kp: float, kd: float, torque: float, episodes: int, seed: int = 1) -> int:
+    """First episodes of `seed` won under one friction, kp, kd and torque-limit scale."""
+    env_cfg = eval_env_cfg(cfg.env)
+    d = env_cfg.domain
+    d.friction_scale, d.kp_scale, d.kd_scale, d.torque_limit_scale = (friction,) * 2, (kp,) * 2, (kd,) * 2, (torque,) * 2
+    env = make_env(cfg.task, cfg=env_cfg, num_envs=episodes, seed=seed)
+    try:
+        env.curriculum.pin("final")
+        obs, _ = env.reset()
+        ended = torch.zeros(episodes, dtype=torch.bool)
+        reason = torch.full((episodes,), -1)
+        for _ in range(env.max_episode_length):
+            obs, _, dones, _ = env.step(act(env, obs))
+            first = dones & ~ended
+            reason[first] = env.reason[first]
+            ended |= dones
+            if bool(ended.all()):
+                break
+        return int((reason == REASONS.index("success")).sum())
+    finally:
+        env.close()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("policy")
+    ap.add_argument("--mode", choices=("teacher", "student"), default="teacher")
+    ap.add_argument("--frictions", type=float, nargs="+", default=[0.5])
+    ap.add_argument("--kp", type=float, nargs="+", default=[1.0])
+    ap.add_argument("--kd", type=float, nargs="+", default=[1.0])
+    ap.add_argument("--torque", type=float, nargs="+", default=[1.0])
+    ap.add_argument("--episodes", type=int, default=200)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    actor, cfg, teacher, _, _ = file_teacher(args.policy)
+    act = policy_act(args.mode, actor, teacher)
+    for f in args.frictions:
+        for kp in args.kp:
+            for kd in args.kd:
+                for tq in args.torque:
+                    t0 = time.time()
+                    n = wins(cfg, act, f, kp, kd, tq, args.episodes)
+                    print(f"friction x{f:g} kp x{kp:g} kd x{kd:g} torque x{tq:g}, {args.mode}: {n} / {args.episodes}"
+                          f" ({time.time() - t0:.0f} s)", flush=True)
+
+
+if __name__ == "__main__":
+    main()
