@@ -3,7 +3,7 @@ file's teacher (or student) on the first episodes of seed 1 at the final level, 
 and kd scaled (every actuator), so that a compliant catch can be told from a posture.
 
     PYTHONPATH=src python research/robust/gain_probe.py POLICY.pt [--mode teacher|student] [--kp 1 0.8]
-        [--kd 1 0.5] [--frictions 0.5] [--episodes 200]
+        [--kd 1 0.5] [--frictions 0.5] [--episodes 200] [--filter 0.95 0.8]
 """
 
 from __future__ import annotations
@@ -20,9 +20,13 @@ from astrostab.tasks import make_env
 
 
 @torch.no_grad()
-def wins(cfg, act, friction: float, kp: float, kd: float, torque: float, episodes: int, seed: int = 1) -> int:
-    """First episodes of `seed` won under one friction, kp, kd and torque-limit scale."""
+def wins(cfg, act, friction: float, kp: float, kd: float, torque: float, episodes: int, seed: int = 1,
+         target_filter: float | None = None) -> int:
+    """First episodes of `seed` won under one friction, kp, kd and torque-limit scale (and, where given, another
+    low-pass on the joint targets, `actions.target_filter`)."""
     env_cfg = eval_env_cfg(cfg.env)
+    if target_filter is not None:
+        env_cfg.actions.target_filter = target_filter
     d = env_cfg.domain
     d.friction_scale, d.kp_scale, d.kd_scale, d.torque_limit_scale = (friction,) * 2, (kp,) * 2, (kd,) * 2, (torque,) * 2
     env = make_env(cfg.task, cfg=env_cfg, num_envs=episodes, seed=seed)
@@ -52,6 +56,7 @@ def main() -> None:
     ap.add_argument("--kd", type=float, nargs="+", default=[1.0])
     ap.add_argument("--torque", type=float, nargs="+", default=[1.0])
     ap.add_argument("--episodes", type=int, default=200)
+    ap.add_argument("--filter", type=float, nargs="+", default=[None])
     args = ap.parse_args()
     torch.set_num_threads(1)
     actor, cfg, teacher, _, _ = file_teacher(args.policy)
@@ -60,10 +65,12 @@ def main() -> None:
         for kp in args.kp:
             for kd in args.kd:
                 for tq in args.torque:
-                    t0 = time.time()
-                    n = wins(cfg, act, f, kp, kd, tq, args.episodes)
-                    print(f"friction x{f:g} kp x{kp:g} kd x{kd:g} torque x{tq:g}, {args.mode}: {n} / {args.episodes}"
-                          f" ({time.time() - t0:.0f} s)", flush=True)
+                    for tf in args.filter:
+                        t0 = time.time()
+                        n = wins(cfg, act, f, kp, kd, tq, args.episodes, target_filter=tf)
+                        print(f"friction x{f:g} kp x{kp:g} kd x{kd:g} torque x{tq:g}"
+                              + ("" if tf is None else f" target filter {tf:g}")
+                              + f", {args.mode}: {n} / {args.episodes} ({time.time() - t0:.0f} s)", flush=True)
 
 
 if __name__ == "__main__":
