@@ -86,12 +86,14 @@ def search_inputs(path: str):
 
 @torch.no_grad()
 def first_ends(cfg, act, delay: int, friction: float, episodes: int,
-               seed: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+               seed: int = 1, edit=None) -> tuple[torch.Tensor, torch.Tensor]:
     """Each world's first end reason at the final level under `delay` policy steps of action delay and a friction
-    scale, and its start attitude."""
+    scale (and whatever `edit(env_cfg)` changes besides), and its start attitude."""
     env_cfg = eval_env_cfg(cfg.env)
     env_cfg.domain.action_delay_steps = (delay, delay)
     env_cfg.domain.friction_scale = (friction, friction)
+    if edit is not None:
+        edit(env_cfg)
     env = make_env(cfg.task, cfg=env_cfg, num_envs=episodes, seed=seed)
     try:
         env.curriculum.pin("final")

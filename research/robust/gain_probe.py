@@ -12,39 +12,23 @@ import argparse
 import time
 
 import torch
-from delay_probe import file_teacher, policy_act
+from delay_probe import file_teacher, first_ends, policy_act
 
 from astrostab.envs.terminations import REASONS
-from astrostab.eval.protocol import eval_env_cfg
-from astrostab.tasks import make_env
 
 
-@torch.no_grad()
 def wins(cfg, act, friction: float, kp: float, kd: float, torque: float, episodes: int, seed: int = 1,
          target_filter: float | None = None) -> int:
     """First episodes of `seed` won under one friction, kp, kd and torque-limit scale (and, where given, another
     low-pass on the joint targets, `actions.target_filter`)."""
-    env_cfg = eval_env_cfg(cfg.env)
-    if target_filter is not None:
-        env_cfg.actions.target_filter = target_filter
-    d = env_cfg.domain
-    d.friction_scale, d.kp_scale, d.kd_scale, d.torque_limit_scale = (friction,) * 2, (kp,) * 2, (kd,) * 2, (torque,) * 2
-    env = make_env(cfg.task, cfg=env_cfg, num_envs=episodes, seed=seed)
-    try:
-        env.curriculum.pin("final")
-        obs, _ = env.reset()
-        ended = torch.zeros(episodes, dtype=torch.bool)
-        reason = torch.full((episodes,), -1)
-        for _ in range(env.max_episode_length):
-            obs, _, dones, _ = env.step(act(env, obs))
-            first = dones & ~ended
-            reason[first] = env.reason[first]
-            ended |= dones
-            if bool(ended.all()):
-                break
-        return int((reason == REASONS.index("success")).sum())
-    finally:
-        env.close()
+    def edit(env_cfg):
+        d = env_cfg.domain
+        d.kp_scale, d.kd_scale, d.torque_limit_scale = (kp,) * 2, (kd,) * 2, (torque,) * 2
+        if target_filter is not None:
+            env_cfg.actions.target_filter = target_filter
+
+    reason, _ = first_ends(cfg, act, 0, friction, episodes, seed, edit)
+    return int((reason == REASONS.index("success")).sum())
 
 
 def main() -> None:

@@ -30,6 +30,44 @@ def held_env(cfg, friction: float, n: int, seed: int = 1):
     return env
 
 
+def teacher_losses(cfg, teacher, friction: float, episodes: int):
+    """The held-start env at `friction`, seed 1's first `episodes` starts, their bins' offsets, and which the teacher
+    (its offsets plus its feedback) wins and loses."""
+    env = held_env(cfg, friction, episodes)
+    q, v = draw_pool(env, episodes)
+    bins = attitude_bin(q[:, 3:7].float(), teacher.bin_deg, teacher.max_deg, teacher.nb)
+    base = teacher.offsets[bins]
+    won, _ = run_held(env, q, v, base, (teacher.feedback, teacher.damping))
+    return env, q, v, bins, base, won, (~won).nonzero().squeeze(-1)
+
+
+def per_start_cem(env, q, v, start, loop, rounds: int, pop: int, elite: int, std0: float, gen: torch.Generator,
+                  first: torch.Tensor | None = None, log=None):
+    """CEM over one offset per start (k starts, from `start`), each candidate held on its own start; where `first`
+    is given, the candidates are the second half of 52-wide actions whose first half is `first` (switch_probe).
+    The best offset and fitness per start (>= 10: a win); `log(round, best_fit)` after each round."""
+    k, dim = start.shape
+    mean, std = start.clone(), torch.full_like(start, std0)
+    best, best_fit = start.clone(), torch.full((k,), -1e9)
+    for r in range(rounds):
+        cand = (mean[:, None] + std[:, None] * torch.randn(k, pop, dim, generator=gen)).clamp(-1, 1)
+        cand[:, 0] = mean
+        acts = cand if first is None else torch.cat([first[:, None].expand(-1, pop, -1), cand], -1)
+        _, fit = run_held(env, q.repeat_interleave(pop, 0), v.repeat_interleave(pop, 0), acts.reshape(k * pop, -1),
+                          loop)
+        fit = fit.view(k, pop)
+        top = fit.argmax(1)
+        better = fit.max(1).values > best_fit
+        best[better] = cand[better, top[better]]
+        best_fit = torch.maximum(best_fit, fit.max(1).values)
+        order = fit.argsort(1, descending=True)[:, :elite, None].expand(-1, -1, dim)
+        kept = cand.gather(1, order)
+        mean, std = kept.mean(1), kept.std(1).clamp_min(0.05)
+        if log is not None:
+            log(r, best_fit)
+    return best, best_fit
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("policy")
@@ -44,33 +82,16 @@ def main() -> None:
     torch.set_num_threads(1)
     _, cfg, teacher, _, _ = file_teacher(args.policy)
     loop = (teacher.feedback, teacher.damping)
-    env = held_env(cfg, args.friction, args.episodes)
-    q, v = draw_pool(env, args.episodes)
-    bins = attitude_bin(q[:, 3:7].float(), teacher.bin_deg, teacher.max_deg, teacher.nb)
-    base = teacher.offsets[bins]
-    won, _ = run_held(env, q, v, base, loop)
-    lost = (~won).nonzero().squeeze(-1)
+    env, q, v, bins, base, won, lost = teacher_losses(cfg, teacher, args.friction, args.episodes)
     print(f"teacher at friction x{args.friction:g}: {int(won.sum())} / {len(q)}; {len(lost)} lost, bins "
           f"{sorted(bins[lost].tolist())}", flush=True)
     gen = torch.Generator().manual_seed(38)
-    pop, k = args.population, len(lost)
-    mean, std = base[lost].clone(), torch.full_like(base[lost], args.std)
-    best, best_fit = mean.clone(), torch.full((k,), -1e9)
+    k = len(lost)
     t0 = time.time()
-    for r in range(args.rounds):
-        cand = (mean[:, None] + std[:, None] * torch.randn(k, pop, mean.shape[1], generator=gen)).clamp(-1, 1)
-        cand[:, 0] = mean
-        w, fit = run_held(env, q[lost].repeat_interleave(pop, 0), v[lost].repeat_interleave(pop, 0),
-                          cand.reshape(k * pop, -1), loop)
-        fit = fit.view(k, pop)
-        top = fit.argmax(1)
-        better = fit.max(1).values > best_fit
-        best[better] = cand[better, top[better]]
-        best_fit = torch.maximum(best_fit, fit.max(1).values)
-        elite = cand.gather(1, fit.argsort(1, descending=True)[:, : args.elite, None].expand(-1, -1, mean.shape[1]))
-        mean, std = elite.mean(1), elite.std(1).clamp_min(0.05)
-        print(f"round {r + 1}: {int((best_fit >= 10).sum())} of {k} lost starts won by some offset so far; "
-              f"{time.time() - t0:.0f} s", flush=True)
+    best, best_fit = per_start_cem(
+        env, q[lost], v[lost], base[lost], loop, args.rounds, args.population, args.elite, args.std, gen,
+        log=lambda r, bf: print(f"round {r + 1}: {int((bf >= 10).sum())} of {k} lost starts won by some offset so "
+                                f"far; {time.time() - t0:.0f} s", flush=True))
     hit = best_fit >= 10
     print(f"oracle at friction x{args.friction:g}: {int(won.sum()) + int(hit.sum())} / {len(q)} "
           f"(the teacher {int(won.sum())}, plus {int(hit.sum())} of {k} lost starts)", flush=True)

@@ -13,12 +13,11 @@ import time
 
 import torch
 from delay_probe import file_teacher
-from oracle_probe import held_env
+from oracle_probe import per_start_cem, teacher_losses
 
 import astrostab.teacher.rollouts as rollouts
 from astrostab.envs.observations import relative_orientation
-from astrostab.teacher.rollouts import draw_pool, run_held
-from astrostab.teacher.table import attitude_bin, feedback_action
+from astrostab.teacher.table import feedback_action
 
 
 def switched_loop(steps: int):
@@ -49,31 +48,15 @@ def main() -> None:
     torch.set_num_threads(1)
     _, cfg, teacher, _, _ = file_teacher(args.policy)
     loop = (teacher.feedback, teacher.damping)
-    env = held_env(cfg, args.friction, args.episodes)
-    q, v = draw_pool(env, args.episodes)
-    bins = attitude_bin(q[:, 3:7].float(), teacher.bin_deg, teacher.max_deg, teacher.nb)
-    base = teacher.offsets[bins]
-    won, _ = run_held(env, q, v, base, loop)
-    lost = (~won).nonzero().squeeze(-1)
-    k, pop, dim = len(lost), args.population, base.shape[1]
+    env, q, v, _, base, won, lost = teacher_losses(cfg, teacher, args.friction, args.episodes)
+    k = len(lost)
     print(f"teacher at friction x{args.friction:g}: {int(won.sum())} / {len(q)}; {k} lost", flush=True)
     for sw in args.switch:
         steps = round(sw / env.dt)
         rollouts.closed_loop = switched_loop(steps)
-        gen = torch.Generator().manual_seed(38)
-        mean, std = base[lost].clone(), torch.full((k, dim), args.std)
-        best_fit = torch.full((k,), -1e9)
         t0 = time.time()
-        for _ in range(args.rounds):
-            cand = (mean[:, None] + std[:, None] * torch.randn(k, pop, dim, generator=gen)).clamp(-1, 1)
-            cand[:, 0] = mean
-            first = base[lost][:, None].expand(-1, pop, -1)
-            acts = torch.cat([first, cand], -1).reshape(k * pop, 2 * dim)
-            _, fit = run_held(env, q[lost].repeat_interleave(pop, 0), v[lost].repeat_interleave(pop, 0), acts, loop)
-            fit = fit.view(k, pop)
-            best_fit = torch.maximum(best_fit, fit.max(1).values)
-            elite = cand.gather(1, fit.argsort(1, descending=True)[:, : args.elite, None].expand(-1, -1, dim))
-            mean, std = elite.mean(1), elite.std(1).clamp_min(0.05)
+        _, best_fit = per_start_cem(env, q[lost], v[lost], base[lost], loop, args.rounds, args.population,
+                                    args.elite, args.std, torch.Generator().manual_seed(38), first=base[lost])
         print(f"switch at {sw:g} s ({steps} policy steps): {int((best_fit >= 10).sum())} of {k} lost starts held by "
               f"some second offset; {time.time() - t0:.0f} s", flush=True)
     env.close()
