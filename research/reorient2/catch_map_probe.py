@@ -26,13 +26,14 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
 from delay_probe import file_teacher  # noqa: E402
-from oracle_probe import per_start_cem, teacher_losses  # noqa: E402
+from onset_probe import ridge_logistic  # noqa: E402
+from oracle_probe import held_env, per_start_cem, teacher_losses  # noqa: E402
 from switch_probe import switched_loop  # noqa: E402
 
 import astrostab.teacher.rollouts as rollouts  # noqa: E402
 from astrostab.envs.observations import relative_orientation  # noqa: E402
-from astrostab.teacher.rollouts import run_held  # noqa: E402
-from astrostab.teacher.table import feedback_action  # noqa: E402
+from astrostab.teacher.rollouts import draw_pool, first_episodes, run_held  # noqa: E402
+from astrostab.teacher.table import attitude_bin, feedback_action  # noqa: E402
 
 FRAME = 88
 
@@ -124,12 +125,6 @@ def main() -> None:
 
 def catch(env, cfg, teacher, loop, steps, frames, won, x, y, a, t0) -> None:
     """CM2: the teacher plus the catch (trigger and map fitted on seed 1) on seed 2's first episodes."""
-    from onset_probe import ridge_logistic
-    from oracle_probe import held_env
-
-    from astrostab.teacher.rollouts import draw_pool, first_episodes
-    from astrostab.teacher.table import attitude_bin
-
     mu, sd = frames.mean(0), frames.std(0, correction=0).clamp_min(1e-6)
     clf = ridge_logistic((frames - mu) / sd, ~won)
     mx, sx = x.mean(0), x.std(0, correction=0).clamp_min(1e-6)

@@ -7,14 +7,18 @@ its last second, and whether a longer episode would have ended it (the same star
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import torch
 
-from astrostab.envs.terminations import REASONS
-from astrostab.eval.protocol import eval_env_cfg
-from astrostab.tasks import make_env
-from astrostab.teacher.table import TiltTable
-from astrostab.train.policy import deterministic_actions, load_policy
+sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
+from delay_probe import file_teacher  # noqa: E402
+
+from astrostab.envs.terminations import REASONS  # noqa: E402
+from astrostab.eval.protocol import eval_env_cfg  # noqa: E402
+from astrostab.tasks import make_env  # noqa: E402
+from astrostab.train.policy import deterministic_actions  # noqa: E402
 
 TIME_OUT, SUCCESS = REASONS.index("time_out"), REASONS.index("success")
 
@@ -22,10 +26,7 @@ TIME_OUT, SUCCESS = REASONS.index("time_out"), REASONS.index("success")
 @torch.no_grad()
 def first_episodes(path: str, teacher: bool, n: int, length_scale: float) -> dict[str, torch.Tensor]:
     """Each of n first episodes (seed 1, final level): its end reason and step, and its last second's means."""
-    actor, cfg, _ = load_policy(path)
-    payload, tc = torch.load(path, weights_only=True), cfg.teacher
-    table = TiltTable(payload["teacher_table"], tc.bin_deg, float(max(cfg.env.curriculum.euler_range_max_deg)),
-                      payload["teacher_feedback"], tc.feedback_damping_s, by_start=True)
+    actor, cfg, table, _, _ = file_teacher(path)
     env_cfg = eval_env_cfg(cfg.env)
     env_cfg.terminations.episode_length_steps = round(env_cfg.terminations.episode_length_steps * length_scale)
     env = make_env(cfg.task, cfg=env_cfg, num_envs=n, seed=1)

@@ -9,14 +9,17 @@ fit on all rows scored by 2-fold cross-fitting (train on one seed's starts, scor
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import torch
 
-from astrostab.envs.terminations import REASONS
-from astrostab.eval.protocol import eval_env_cfg
-from astrostab.tasks import make_env
-from astrostab.teacher.table import TiltTable
-from astrostab.train.policy import load_policy
+sys.path.insert(0, str(Path(__file__).parents[1] / "robust"))
+from delay_probe import file_teacher  # noqa: E402
+
+from astrostab.envs.terminations import REASONS  # noqa: E402
+from astrostab.eval.protocol import eval_env_cfg  # noqa: E402
+from astrostab.tasks import make_env  # noqa: E402
 
 SUCCESS = REASONS.index("success")
 FRAME = 88
@@ -25,10 +28,7 @@ FRAME = 88
 @torch.no_grad()
 def frames_at(path: str, seed: int, n: int, steps: list[int]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(won (n,), alive at each step (len(steps), n), newest actor frame at each step (len(steps), n, 88))."""
-    _, cfg, _ = load_policy(path)
-    payload, tc = torch.load(path, weights_only=True), cfg.teacher
-    table = TiltTable(payload["teacher_table"], tc.bin_deg, float(max(cfg.env.curriculum.euler_range_max_deg)),
-                      payload["teacher_feedback"], tc.feedback_damping_s, by_start=True)
+    _, cfg, table, _, _ = file_teacher(path)
     env = make_env(cfg.task, cfg=eval_env_cfg(cfg.env), num_envs=n, seed=seed)
     env.curriculum.pin("final")
     obs, _ = env.reset()
@@ -79,7 +79,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=400)
     a = ap.parse_args()
     torch.set_num_threads(1)
-    _, cfg, _ = load_policy(a.policy)
+    cfg = file_teacher(a.policy)[1]
     steps = [round(t / (cfg.env.sim.timestep_s * cfg.env.sim.substeps)) for t in a.times]
     runs = [frames_at(a.policy, seed, a.episodes, steps) for seed in (1, 2)]
     for s, (won, _, _) in zip((1, 2), runs, strict=True):
