@@ -688,7 +688,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("robustness", help="the perturbation suite: model errors, the policy beside do-nothing")
     p.add_argument("--checkpoint", required=True, metavar="PATH", help="checkpoint file or run directory")
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2], help="one batched env per seed and condition")
-    p.add_argument("--episodes", type=int, default=50, help="episodes (worlds) per seed and condition")
+    p.add_argument("--episodes", type=int, default=200,
+                   help="episodes (worlds) per seed and condition; 400 per condition over seeds 1 and 2 give "
+                        "intervals of +-4 points, narrow enough to judge a 75 or 85 %% target")
     p.add_argument("--conditions", nargs="+", default=None, metavar="NAME",
                    help="conditions to run, by name (default: the whole suite; see docs/robustness.md)")
     p.add_argument("--sweep", metavar="PNG", default=None,
