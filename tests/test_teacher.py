@@ -598,3 +598,24 @@ def test_dagger_draws_its_own_action_delay_and_shows_the_teacher_each_worlds(mon
     assert cfg.env.domain.action_delay_steps == (0, 0), "the run's own env config is left as it was"
     with pytest.raises(ConfigError, match=r"delay_feedback_damping_s"):
         apply_overrides(cpu(), ["teacher.delay_feedback_scale=0.7,"])
+
+
+def test_dagger_draws_its_own_friction_and_leaves_the_run_and_the_search_nominal(monkeypatch):
+    from astrostab.envs.domain import FIELD_SCALES
+    from astrostab.teacher import dagger
+
+    cfg = apply_overrides(cpu(), ["teacher.dagger_rounds=0", "teacher.dagger_envs=16", "teacher.dagger_steps=4",
+                                  "teacher.dagger_friction_scale=0.4,0.6"])
+    made = []
+    real = dagger.METER.make_env
+    monkeypatch.setattr(dagger.METER, "make_env", lambda *a, **k: made.append(real(*a, **k)) or made[-1])
+    teacher.distill(cfg, build_actor(cfg), teacher.TiltTable(torch.zeros(30, 26), 5.0, 25.0), seed=1,
+                    log=lambda m: None)
+    col = list(FIELD_SCALES).index("friction_scale")
+    drawn = made[0].domain.scales[:, col]
+    assert ((drawn >= 0.4) & (drawn <= 0.6)).all() and len(torch.unique(drawn)) == 16, drawn
+    assert cfg.env.domain.friction_scale == (1.0, 1.0), "the run's own env config is left as it was"
+    nominal = cpu()
+    assert dagger.dagger_env_cfg(nominal) is nominal.env, "nothing drawn: DAgger runs the run's own env"
+    with pytest.raises(ConfigError, match=r"dagger_friction_scale"):
+        apply_overrides(cpu(), ["teacher.dagger_friction_scale=0.9,0.5"])

@@ -10,6 +10,7 @@ import torch
 from rsl_rl.models import MLPModel
 
 from astrostab.envs import AstroEnv
+from astrostab.envs.config import EnvCfg
 from astrostab.teacher.rollouts import METER, SUCCESS
 from astrostab.teacher.table import TiltTable
 from astrostab.train.config import TeacherCfg, TrainCfg
@@ -32,17 +33,28 @@ def _collect(env: AstroEnv, actor: MLPModel, teacher: TiltTable, tc: TeacherCfg,
         wins += int((dones & (env.reason == SUCCESS)).sum())
     return wins, ends
 
+def dagger_env_cfg(cfg: TrainCfg) -> EnvCfg:
+    """The env DAgger's worlds run: the run's own, with the teacher stage's delay and friction draws where set
+    (the student learns to act on what a delay or a slipperier capsule does; the teacher stays nominal)."""
+    tc = cfg.teacher
+    if tc.dagger_delay_steps[1] == 0 and tc.dagger_friction_scale == (1.0, 1.0):
+        return cfg.env
+    env_cfg = copy.deepcopy(cfg.env)
+    if tc.dagger_delay_steps[1] > 0:
+        env_cfg.domain.action_delay_steps = tc.dagger_delay_steps
+    if tc.dagger_friction_scale != (1.0, 1.0):
+        env_cfg.domain.friction_scale = tc.dagger_friction_scale
+    return env_cfg
+
+
 def distill(cfg: TrainCfg, actor: MLPModel, teacher: TiltTable, seed: int,
             log: Callable[[str], None] = print) -> MLPModel:
     """DAgger: round 0 rolls out the teacher, later rounds the student; the actor's mean is regressed (MSE) on
     the teacher's action over all rounds so far. The observation normaliser stays as PPO left it. The worlds draw
-    `teacher.dagger_delay_steps` of action delay where that is set, and the teacher reads each world's delay."""
+    `teacher.dagger_delay_steps` of action delay and `teacher.dagger_friction_scale` where set (`dagger_env_cfg`),
+    and the teacher reads each world's delay."""
     tc = cfg.teacher
-    env_cfg = cfg.env
-    if tc.dagger_delay_steps[1] > 0:  # DAgger's own delay: the student learns to act on what a delay does
-        env_cfg = copy.deepcopy(cfg.env)
-        env_cfg.domain.action_delay_steps = tc.dagger_delay_steps
-    env = METER.make_env(cfg.task, env_cfg, num_envs=tc.dagger_envs, seed=seed)
+    env = METER.make_env(cfg.task, dagger_env_cfg(cfg), num_envs=tc.dagger_envs, seed=seed)
     env.curriculum.pin("final")
     env.reset()
     opt = torch.optim.Adam(actor.mlp.parameters(), lr=tc.learning_rate)

@@ -116,6 +116,8 @@ def plan(cfg: TrainCfg) -> list[Part]:
                               math.ceil(mirrored * 2 * held / worlds), worlds, ep, length=EPISODE_SHARE))
     lo, hi = tc.dagger_delay_steps
     delay = f", {lo}-{hi} steps of action delay" if hi > 0 else ""
+    if tc.dagger_friction_scale != (1.0, 1.0):
+        delay += ", friction x{:g}-{:g}".format(*tc.dagger_friction_scale)
     parts.append(Part("dagger", f"{tc.dagger_rounds + 1} rollouts of {tc.dagger_envs} envs x {tc.dagger_steps} steps"
                       f"{delay}",
                       tc.dagger_rounds + 1, tc.dagger_envs, tc.dagger_steps))

@@ -171,6 +171,10 @@ class TeacherCfg:
     dagger_delay_steps: tuple[int, int] = bounded((0, 0), 0, 10)
     """Action delay (policy steps) that DAgger's worlds draw, U{lo, ..., hi} per world, where hi > 0 (the search
     stays on the model it was given); 0, 0: DAgger's worlds draw the env's own `env.domain.action_delay_steps`."""
+    dagger_friction_scale: tuple[float, float] = bounded((1.0, 1.0), 0.0, 10.0)
+    """Sliding-friction scale that DAgger's worlds draw, U(lo, hi) per world at each reset, where it is not (1, 1)
+    (the search and its teacher stay on the nominal model): the student sees the states a less grippy capsule
+    leads to, labelled by the nominal teacher; 1, 1: DAgger's worlds keep `env.domain.friction_scale`."""
     delay_feedback_scale: tuple[float, ...] = bounded((), 0.0, 10.0)
     """Privileged, as the start attitude: a world whose drawn delay is k >= 1 policy steps is taught with the
     feedback times the k-th entry (the last for longer delays), since a delay undoes a high-gain correction
@@ -198,7 +202,7 @@ class TeacherCfg:
                 f"config keys '{prefix}.delay_feedback_scale' and '{prefix}.delay_feedback_damping_s' need one entry "
                 f"per delay step each, got {len(self.delay_feedback_scale)} and {len(self.delay_feedback_damping_s)}"
             )
-        check_ordered(self, prefix, ("dagger_delay_steps",))
+        check_ordered(self, prefix, ("dagger_delay_steps", "dagger_friction_scale"))
         if self.elite > self.population:
             raise ConfigError(
                 f"config key '{prefix}.elite' = {self.elite} must not exceed '{prefix}.population' = {self.population}"
@@ -274,6 +278,7 @@ ADDED_KEYS = (
     "teacher.dagger_delay_steps",
     "teacher.delay_feedback_scale",
     "teacher.delay_feedback_damping_s",
+    "teacher.dagger_friction_scale",
 )
 """Keys added after runs were first saved; a saved config without them loads with their (off) defaults."""
 
