@@ -35,18 +35,16 @@ def main() -> None:
     obs, _ = env.reset()
     n = a.worlds
     done_k = torch.zeros(n, dtype=torch.long)
-    wins = torch.zeros(a.k, dtype=torch.long)
     ends = torch.zeros(a.k, len(REASONS), dtype=torch.long)
     zero = torch.zeros(n, env.num_actions)
     while bool((done_k < a.k).any()):
         obs, _, dones, _ = env.step(zero if a.zero else deterministic_actions(actor, obs))
         idx = dones & (done_k < a.k)
-        for w in idx.nonzero().squeeze(-1).tolist():
-            r = int(env.reason[w])
-            ends[done_k[w], r] += 1
-            wins[done_k[w]] += int(r == SUCCESS)
+        ends.index_put_((done_k[idx], env.reason[idx].long()), torch.ones(int(idx.sum()), dtype=torch.long),
+                        accumulate=True)
         done_k += dones.long()
     env.close()
+    wins = ends[:, SUCCESS]
     for i in range(a.k):
         print(f"episode {i + 1}: {int(wins[i])} / {n} = {100 * int(wins[i]) / n:.1f} %  ends "
               + ", ".join(f"{REASONS[j]} {int(ends[i, j])}" for j in range(len(REASONS)) if ends[i, j]))

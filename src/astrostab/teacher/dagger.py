@@ -33,6 +33,7 @@ def _collect(env: AstroEnv, actor: MLPModel, teacher: TiltTable, tc: TeacherCfg,
         wins += int((dones & (env.reason == SUCCESS)).sum())
     return wins, ends
 
+
 def dagger_env_cfg(cfg: TrainCfg) -> EnvCfg:
     """The env DAgger's worlds run: the run's own, with the teacher stage's delay and friction draws where set
     (the student learns to act on what a delay or a slipperier capsule does; the teacher stays nominal)."""

@@ -115,11 +115,11 @@ def plan(cfg: TrainCfg) -> list[Part]:
             parts.append(Part("mirror", f"{mirrored} roll/yaw bins try their partner's mirror image",
                               math.ceil(mirrored * 2 * held / worlds), worlds, ep, length=EPISODE_SHARE))
     lo, hi = tc.dagger_delay_steps
-    delay = f", {lo}-{hi} steps of action delay" if hi > 0 else ""
+    draws = f", {lo}-{hi} steps of action delay" if hi > 0 else ""
     if tc.dagger_friction_scale != (1.0, 1.0):
-        delay += ", friction x{:g}-{:g}".format(*tc.dagger_friction_scale)
+        draws += ", friction x{:g}-{:g}".format(*tc.dagger_friction_scale)
     parts.append(Part("dagger", f"{tc.dagger_rounds + 1} rollouts of {tc.dagger_envs} envs x {tc.dagger_steps} steps"
-                      f"{delay}",
+                      f"{draws}",
                       tc.dagger_rounds + 1, tc.dagger_envs, tc.dagger_steps))
     return parts
 
