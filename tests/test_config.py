@@ -392,6 +392,7 @@ def test_cpu_recipe_is_the_paper_plus_the_documented_differences():
                  "teacher.feedback_starts=1024",  # a fixed target: the feedback, then a table of the start's bins
                  "teacher.dagger_delay_steps=0,2", "teacher.delay_feedback_scale=0.7,",
                  "teacher.delay_feedback_damping_s=0.15,",  # DAgger under a delay, its feedback by delay (CTX1)
+                 "teacher.dagger_friction_scale=0.4,1.2",  # and on a less grippy capsule (FDRC)
                  "runner.max_iterations=1"]  # PPO's first iteration, then the stage (SP1R's rule)
         own = differences + (table if task == "stabilize" else start)
         assert to_dict(validate(cpu(task))) == to_dict(apply_overrides(paper(task), own))

@@ -20,11 +20,13 @@ def cpu() -> TrainCfg:
     starts, then postures per start bin searched with it in the loop (docs/experiments.md). One PPO iteration:
     PPO never leaves level 9 here, and DAgger from its first iteration's actor does as well as from its 75th.
     DAgger's worlds draw 0-2 policy steps of action delay, and a delayed world is taught with a lower, less
-    damped feedback, since a delay undoes the strong one (CTX1)."""
+    damped feedback, since a delay undoes the strong one (CTX1), and a friction scale of 0.4-1.2, so that the
+    student also catches on a less grippy capsule (FDRC)."""
     cfg = cpu_base("reorient")
     t = cfg.teacher
     t.feedback_gain, t.feedback_starts = 6.0, 1024
     t.dagger_delay_steps, t.delay_feedback_scale, t.delay_feedback_damping_s = (0, 2), (0.7,), (0.15,)
+    t.dagger_friction_scale = (0.4, 1.2)
     cfg.runner.max_iterations = 1
     return cfg
 
