@@ -154,12 +154,16 @@ def first_episodes(cfg: TrainCfg, actor, seed: int, episodes: int, record_dir: P
         env.close()
 
 
-def estimate_s(cfg: TrainCfg, episodes: int, steps: int = 10) -> float:
-    """Upper bound of one batched run: a full episode's steps at the step time of an env of `episodes` worlds."""
+def estimate_s(cfg: TrainCfg, episodes: int, steps: int = 10, settle: int = 40) -> float:
+    """Upper bound of one batched run: a full episode's steps at the step time of an env of `episodes` worlds,
+    timed once the final level's starts are braced (the first free-floating steps cost half as much)."""
     env = make_env(cfg.task, cfg=eval_env_cfg(cfg.env), num_envs=episodes, seed=0)
     try:
+        env.curriculum.pin("final")
+        env.reset()
         zero = torch.zeros(episodes, env.num_actions)
-        env.step(zero)
+        for _ in range(settle):
+            env.step(zero)
         t0 = time.perf_counter()
         for _ in range(steps):
             env.step(zero)
